@@ -1,0 +1,39 @@
+//! Contact pointers (Wada et al. 2007 §2.2): unit vectors fixed in each grain's body
+//! frame, pointing at the contact when it was made; stored in the space frame here.
+
+use nalgebra::Vector3;
+
+/// Rotates a body-fixed unit vector over one step by the grain's rotation
+/// θ = ωΔt + ½ω̇Δt² (second-order Taylor of q̇ = ½(0, ω)⊗q; md-model §3.1), then
+/// renormalises.
+#[inline]
+pub fn rotate(n: &Vector3<f64>, omega: &Vector3<f64>, omega_dot: &Vector3<f64>, dt: f64) -> Vector3<f64> {
+    let wn = omega.cross(n);
+    let m = n + dt * wn + 0.5 * dt * dt * (omega_dot.cross(n) + omega.cross(&wn));
+    m / m.norm()
+}
+
+/// The Wada et al. 2007 (appendix) factor α = 1/(1 − (n·c)²/|c|²) that compensates for
+/// the part of a pointer correction c lost in the renormalisation.
+#[inline]
+pub fn correction_factor(n: &Vector3<f64>, c: &Vector3<f64>) -> f64 {
+    let c2 = c.norm_squared();
+    let nc = n.dot(c);
+    1.0 / (1.0 - nc * nc / c2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rotation_about_z_matches_the_exact_angle_to_third_order() {
+        let n = Vector3::new(1.0, 0.0, 0.0);
+        let omega = Vector3::new(0.0, 0.0, 1e6); // rad/s
+        let dt = 1e-9;
+        let m = rotate(&n, &omega, &Vector3::zeros(), dt);
+        let angle = m.y.atan2(m.x);
+        assert!((angle - 1e-3).abs() < 1e-9, "angle {angle}");
+        assert!((m.norm() - 1.0).abs() < 1e-15);
+    }
+}

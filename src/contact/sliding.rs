@@ -1,0 +1,56 @@
+//! Sliding spring (Wada et al. 2007 §2.3; md-model §3.2), particle–particle.
+
+use nalgebra::Vector3;
+
+use super::pointers::correction_factor;
+
+/// Tangential part ζ of Δn = n1 − n2 with respect to the contact normal n_c; the
+/// sliding displacement is ξ_s = r ζ.
+#[inline]
+pub fn zeta(n1: &Vector3<f64>, n2: &Vector3<f64>, nc: &Vector3<f64>) -> (Vector3<f64>, f64) {
+    let dn = n1 - n2;
+    let dn_n = dn.dot(nc);
+    (dn - dn_n * nc, dn_n)
+}
+
+/// Inelastic limit: if |ξ_s| = r|ζ| > ξ_crit, moves both pointers so that the
+/// displacement returns to the threshold (md-model §3.5 step 1). Returns true if it fired.
+#[inline]
+pub fn limit(n1: &mut Vector3<f64>, n2: &mut Vector3<f64>, nc: &Vector3<f64>, radius: f64, xi_crit: f64) -> bool {
+    let (z, _) = zeta(n1, n2, nc);
+    let d = radius * z;
+    let dn = d.norm();
+    if dn <= xi_crit {
+        return false;
+    }
+    let c = (1.0 - xi_crit / dn) * d;
+    let a1 = correction_factor(n1, &c);
+    let a2 = correction_factor(n2, &c);
+    *n1 -= a1 / (2.0 * radius) * c;
+    *n2 += a2 / (2.0 * radius) * c;
+    n1.normalize_mut();
+    n2.normalize_mut();
+    true
+}
+
+/// Force on grain i, torque on i and torque on j from U_s = ½ k_s r² |ζ|²
+/// (md-model §3.2): F_i = k_s r² (Δn·n_c)/d ζ, τ_i = −k_s r² n1×ζ, τ_j = k_s r² n2×ζ.
+#[inline]
+pub fn force_torque(
+    k_s: f64,
+    radius: f64,
+    n1: &Vector3<f64>,
+    n2: &Vector3<f64>,
+    nc: &Vector3<f64>,
+    dist: f64,
+) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+    let (z, dn_n) = zeta(n1, n2, nc);
+    let kr2 = k_s * radius * radius;
+    (kr2 * dn_n / dist * z, -kr2 * n1.cross(&z), kr2 * n2.cross(&z))
+}
+
+/// Elastic energy ½ k_s r² |ζ|² [erg].
+#[inline]
+pub fn potential(k_s: f64, radius: f64, n1: &Vector3<f64>, n2: &Vector3<f64>, nc: &Vector3<f64>) -> f64 {
+    0.5 * k_s * radius * radius * zeta(n1, n2, nc).0.norm_squared()
+}

@@ -1,0 +1,22 @@
+//! Twisting spring (Dominik & Tielens 1997; Wada et al. 2007 §2.5; md-model §3.4).
+
+/// Integrates the twisting angle over one step: φ += Δt (Δω^n + ½Δt Δω̇^n)·n_c^{n+1},
+/// the trapezoid rule of md-model §3.4 with the new normal on both ends (the normal
+/// turns by O(Δt) per step, so the difference is of the order of the scheme's error).
+#[inline]
+pub fn advance(phi: f64, rel_spin: f64, rel_spin_rate: f64, dt: f64) -> f64 {
+    phi + dt * (rel_spin + 0.5 * dt * rel_spin_rate)
+}
+
+/// Inelastic limit on |φ| (both signs; the original code limits only φ > 0, a bug,
+/// md-model §3.5 step 4). Returns the limited angle.
+#[inline]
+pub fn limit(phi: f64, phi_crit: f64) -> f64 {
+    if phi.abs() > phi_crit { phi_crit.copysign(phi) } else { phi }
+}
+
+/// Elastic energy ½ k_t φ² [erg].
+#[inline]
+pub fn potential(k_t: f64, phi: f64) -> f64 {
+    0.5 * k_t * phi * phi
+}

@@ -1,0 +1,324 @@
+//! Storage of pair and wall contact candidates (a Verlet list with a skin) and the state
+//! of the active contacts among them.
+//!
+//! Candidates are the pairs closer than 2r + skin at the last rebuild, sorted by (i, j)
+//! with i < j, so each grain's pairs are contiguous. A candidate is *active* while the
+//! two grains are in contact; make and break are decided exactly every step by the
+//! kernel. State arrays of disabled effects have length zero.
+
+use nalgebra::Vector3;
+
+use crate::effects::Effects;
+use crate::sample::ContactState;
+
+type V3 = Vector3<f64>;
+
+/// Which per-contact state arrays exist.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    pub pointers: bool,
+    pub anchor: bool,
+    pub twist: bool,
+    pub stored: bool,
+    pub torques: bool,
+}
+
+impl Layout {
+    pub fn of(fx: &Effects) -> Self {
+        Self {
+            pointers: fx.pointers(),
+            anchor: fx.sliding.on(),
+            twist: fx.twisting.on(),
+            stored: fx.damped(),
+            torques: fx.pointers() || fx.twisting.on(),
+        }
+    }
+}
+
+/// Pair candidates and their contact state.
+#[derive(Debug, Clone, Default)]
+pub struct PairList {
+    pub ij: Vec<[u32; 2]>,
+    pub active: Vec<bool>,
+    pub ptr: Vec<[V3; 2]>,
+    pub twist: Vec<f64>,
+    pub stored: Vec<f64>,
+    pub force: Vec<V3>,
+    pub torque: Vec<[V3; 2]>,
+    /// CSR offsets of the pairs by i (length N + 1).
+    pub first: Vec<u32>,
+    /// Pair indices grouped by j, with offsets `by_j_first` (length N + 1).
+    pub by_j: Vec<u32>,
+    pub by_j_first: Vec<u32>,
+}
+
+impl PairList {
+    pub fn len(&self) -> usize {
+        self.ij.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.ij.is_empty()
+    }
+
+    /// Number of active contacts.
+    pub fn active_count(&self) -> usize {
+        self.active.iter().filter(|&&a| a).count()
+    }
+
+    /// Replaces the candidates by `candidates[i]` (sorted j > i) for each grain,
+    /// carrying over the state of pairs present before and keeping every active
+    /// contact even if it is no longer a candidate.
+    pub fn rebuild(&mut self, n: usize, candidates: &[Vec<u32>], layout: Layout) {
+        let old = std::mem::take(self);
+        let mut new = PairList::default();
+        new.first.reserve(n + 1);
+        new.first.push(0);
+        for (i, cand) in candidates.iter().enumerate() {
+            let (lo, hi) = if old.first.len() > i + 1 {
+                (old.first[i] as usize, old.first[i + 1] as usize)
+            } else {
+                (0, 0)
+            };
+            let mut o = lo;
+            let mut c = 0;
+            while o < hi || c < cand.len() {
+                let jo = if o < hi { old.ij[o][1] } else { u32::MAX };
+                let jc = if c < cand.len() { cand[c] } else { u32::MAX };
+                if jo == jc {
+                    new.push_from(&old, o, layout);
+                    o += 1;
+                    c += 1;
+                } else if jo < jc {
+                    if old.active[o] {
+                        new.push_from(&old, o, layout);
+                    }
+                    o += 1;
+                } else {
+                    new.push_fresh([i as u32, jc], layout);
+                    c += 1;
+                }
+            }
+            new.first.push(new.ij.len() as u32);
+        }
+        new.index_by_j(n);
+        *self = new;
+    }
+
+    fn push_from(&mut self, old: &PairList, o: usize, layout: Layout) {
+        self.ij.push(old.ij[o]);
+        self.active.push(old.active[o]);
+        if layout.pointers {
+            self.ptr.push(old.ptr[o]);
+        }
+        if layout.twist {
+            self.twist.push(old.twist[o]);
+        }
+        if layout.stored {
+            self.stored.push(old.stored[o]);
+        }
+        self.force.push(V3::zeros());
+        if layout.torques {
+            self.torque.push([V3::zeros(); 2]);
+        }
+    }
+
+    fn push_fresh(&mut self, ij: [u32; 2], layout: Layout) {
+        self.ij.push(ij);
+        self.active.push(false);
+        if layout.pointers {
+            self.ptr.push([V3::zeros(); 2]);
+        }
+        if layout.twist {
+            self.twist.push(0.0);
+        }
+        if layout.stored {
+            self.stored.push(0.0);
+        }
+        self.force.push(V3::zeros());
+        if layout.torques {
+            self.torque.push([V3::zeros(); 2]);
+        }
+    }
+
+    /// A list holding exactly the given contacts, active (for loading a sample).
+    pub fn from_contacts(n: usize, contacts: &[ContactState], layout: Layout) -> Self {
+        let mut l = PairList::default();
+        let mut first = vec![0u32; n + 1];
+        for c in contacts {
+            l.ij.push([c.i, c.j]);
+            l.active.push(true);
+            if layout.pointers {
+                l.ptr.push([c.n1, c.n2]);
+            }
+            if layout.twist {
+                l.twist.push(c.twist);
+            }
+            if layout.stored {
+                l.stored.push(c.delta_stored);
+            }
+            l.force.push(V3::zeros());
+            if layout.torques {
+                l.torque.push([V3::zeros(); 2]);
+            }
+            first[c.i as usize + 1] += 1;
+        }
+        for i in 0..n {
+            first[i + 1] += first[i];
+        }
+        l.first = first;
+        l.index_by_j(n);
+        l
+    }
+
+    /// Counting sort of the pair indices by j.
+    fn index_by_j(&mut self, n: usize) {
+        let mut first = vec![0u32; n + 1];
+        for p in &self.ij {
+            first[p[1] as usize + 1] += 1;
+        }
+        for i in 0..n {
+            first[i + 1] += first[i];
+        }
+        let mut fill = first.clone();
+        let mut by_j = vec![0u32; self.ij.len()];
+        for (k, p) in self.ij.iter().enumerate() {
+            let slot = &mut fill[p[1] as usize];
+            by_j[*slot as usize] = k as u32;
+            *slot += 1;
+        }
+        self.by_j = by_j;
+        self.by_j_first = first;
+    }
+
+    /// The active contacts as sample records (pointers default to the line of centres
+    /// when the run has no pointers).
+    pub fn to_contacts(&self, pos: &[V3], radius: f64, layout: Layout) -> Vec<ContactState> {
+        (0..self.len())
+            .filter(|&k| self.active[k])
+            .map(|k| {
+                let [i, j] = self.ij[k];
+                let mut c = ContactState::relaxed(i, j, &pos[i as usize], &pos[j as usize], radius);
+                if layout.pointers {
+                    [c.n1, c.n2] = self.ptr[k];
+                }
+                if layout.twist {
+                    c.twist = self.twist[k];
+                }
+                if layout.stored {
+                    c.delta_stored = self.stored[k];
+                }
+                c
+            })
+            .collect()
+    }
+}
+
+/// Wall contact candidates (grain, wall) and their state.
+#[derive(Debug, Clone, Default)]
+pub struct WallList {
+    pub pw: Vec<[u32; 2]>,
+    pub active: Vec<bool>,
+    pub ptr: Vec<V3>,
+    pub anchor: Vec<V3>,
+    pub twist: Vec<f64>,
+    pub stored: Vec<f64>,
+    pub force: Vec<V3>,
+    pub torque: Vec<V3>,
+    pub record: Vec<V3>,
+    /// CSR offsets by grain (length N + 1).
+    pub first: Vec<u32>,
+}
+
+impl WallList {
+    pub fn len(&self) -> usize {
+        self.pw.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.pw.is_empty()
+    }
+
+    /// Replaces the candidates by `candidates` (sorted by grain, then wall), keeping the
+    /// state of pairs present before and every active contact.
+    pub fn rebuild(&mut self, n: usize, candidates: &[[u32; 2]], layout: Layout) {
+        let old = std::mem::take(self);
+        let mut new = WallList::default();
+        let (mut o, mut c) = (0, 0);
+        while o < old.len() || c < candidates.len() {
+            let ko = old.pw.get(o).copied().unwrap_or([u32::MAX; 2]);
+            let kc = candidates.get(c).copied().unwrap_or([u32::MAX; 2]);
+            if ko == kc {
+                new.push_from(&old, o, layout);
+                o += 1;
+                c += 1;
+            } else if ko < kc {
+                if old.active[o] {
+                    new.push_from(&old, o, layout);
+                }
+                o += 1;
+            } else {
+                new.push_fresh(kc, layout);
+                c += 1;
+            }
+        }
+        let mut first = vec![0u32; n + 1];
+        for p in &new.pw {
+            first[p[0] as usize + 1] += 1;
+        }
+        for i in 0..n {
+            first[i + 1] += first[i];
+        }
+        new.first = first;
+        *self = new;
+    }
+
+    fn push_from(&mut self, old: &WallList, o: usize, layout: Layout) {
+        self.pw.push(old.pw[o]);
+        self.active.push(old.active[o]);
+        if layout.pointers {
+            self.ptr.push(old.ptr[o]);
+        }
+        if layout.anchor {
+            self.anchor.push(old.anchor[o]);
+        }
+        if layout.twist {
+            self.twist.push(old.twist[o]);
+        }
+        if layout.stored {
+            self.stored.push(old.stored[o]);
+        }
+        self.push_outputs(layout);
+    }
+
+    fn push_fresh(&mut self, pw: [u32; 2], layout: Layout) {
+        self.pw.push(pw);
+        self.active.push(false);
+        if layout.pointers {
+            self.ptr.push(V3::zeros());
+        }
+        if layout.anchor {
+            self.anchor.push(V3::zeros());
+        }
+        if layout.twist {
+            self.twist.push(0.0);
+        }
+        if layout.stored {
+            self.stored.push(0.0);
+        }
+        self.push_outputs(layout);
+    }
+
+    fn push_outputs(&mut self, layout: Layout) {
+        self.force.push(V3::zeros());
+        self.record.push(V3::zeros());
+        if layout.torques {
+            self.torque.push(V3::zeros());
+        }
+    }
+
+    /// Drops every wall contact (walls removed or replaced).
+    pub fn clear(&mut self, n: usize) {
+        *self = WallList { first: vec![0; n + 1], ..Default::default() };
+    }
+}

@@ -1,0 +1,639 @@
+//! The simulation: grain state, walls, contact lists and the velocity-Verlet step
+//! (md-model §5.1).
+//!
+//! One step: predictor x^{n+1} = x^n + Δt v^n + ½Δt² F^n/m; walls advance; the Verlet
+//! list is rebuilt if some grain or wall moved half the skin; the kernels rotate the
+//! contact pointers with ω^n and τ^n/I, make and break contacts exactly and evaluate
+//! forces at x^{n+1}; grains gather their contacts' results in a fixed order;
+//! corrector v^{n+1} = v^n + ½Δt (F^n + F^{n+1})/m (same for ω with I).
+
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+use crate::contacts::{Layout, PairList, WallList};
+use crate::effects::{Damping, DampingStart, Effects};
+use crate::error::{InputError, RunError};
+use crate::kernel::{self, Ctx, KernelVisitor, PairChunk, WallChunk, WallView};
+use crate::ledger::{Ledger, Tally};
+use crate::material::Material;
+use crate::neighbors::HashGrid;
+use crate::sample::Sample;
+use crate::walls::Wall;
+
+type V3 = Vector3<f64>;
+
+/// Gravitational acceleration [cm s⁻²] along −y (md-model §1.1).
+pub const GRAVITY_CM_S2: f64 = 981.0;
+/// Largest allowed Δt as a fraction of the sliding period (md-model §5.2).
+pub const MAX_DT_FRACTION: f64 = 0.05;
+/// Default Δt as a fraction of the sliding period (md-model §5.2: P_slide/40).
+pub const DEFAULT_DT_FRACTION: f64 = 1.0 / 40.0;
+/// Default Verlet skin in grain radii.
+pub const DEFAULT_SKIN_RADII: f64 = 0.1;
+/// Pairs per parallel work item. Fixed, so that sums do not depend on the thread count.
+const PAIR_CHUNK: usize = 2048;
+/// Grains per parallel work item.
+const GRAIN_CHUNK: usize = 2048;
+
+/// Time step from a fraction of the sliding period, validated.
+pub fn time_step(material: &Material, fraction: f64) -> Result<f64, InputError> {
+    if !(fraction.is_finite() && fraction > 0.0) {
+        return Err(InputError::invalid("integrator.dt_fraction", "must be a positive fraction of the sliding period (default 1/40 = 0.025)"));
+    }
+    if fraction > MAX_DT_FRACTION {
+        return Err(InputError::invalid(
+            "integrator.dt_fraction",
+            format!(
+                "{fraction} exceeds the stability limit {MAX_DT_FRACTION} of the sliding period P_slide = {:.3e} s (md-model §5.2): use at most 0.05, default 0.025",
+                material.sliding_period
+            ),
+        ));
+    }
+    Ok(fraction * material.sliding_period)
+}
+
+/// Sums fixed chunks in parallel, then the partial sums in order: deterministic for any
+/// thread count.
+fn det_sum<T: Sync>(items: &[T], f: impl Fn(&T) -> f64 + Sync) -> f64 {
+    let parts: Vec<f64> = items.par_chunks(GRAIN_CHUNK).map(|c| c.iter().map(&f).sum()).collect();
+    parts.iter().sum()
+}
+
+fn split<T>(v: &mut [T], chunk: usize, n: usize) -> Vec<&mut [T]> {
+    if v.is_empty() { (0..n).map(|_| Default::default()).collect() } else { v.chunks_mut(chunk).collect() }
+}
+
+struct PairPass<'a, 'b> {
+    ctx: &'a Ctx<'b>,
+    pairs: &'a mut PairList,
+}
+
+impl KernelVisitor for PairPass<'_, '_> {
+    type Out = Tally;
+    fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(self) -> Tally {
+        let p = self.pairs;
+        let n = p.ij.len().div_ceil(PAIR_CHUNK);
+        let ij: Vec<&[[u32; 2]]> = p.ij.chunks(PAIR_CHUNK).collect();
+        let mut active = split(&mut p.active, PAIR_CHUNK, n).into_iter();
+        let mut ptr = split(&mut p.ptr, PAIR_CHUNK, n).into_iter();
+        let mut twist = split(&mut p.twist, PAIR_CHUNK, n).into_iter();
+        let mut stored = split(&mut p.stored, PAIR_CHUNK, n).into_iter();
+        let mut force = split(&mut p.force, PAIR_CHUNK, n).into_iter();
+        let mut torque = split(&mut p.torque, PAIR_CHUNK, n).into_iter();
+        let chunks: Vec<PairChunk> = ij
+            .into_iter()
+            .map(|ij| PairChunk {
+                ij,
+                active: active.next().unwrap(),
+                ptr: ptr.next().unwrap(),
+                twist: twist.next().unwrap(),
+                stored: stored.next().unwrap(),
+                force: force.next().unwrap(),
+                torque: torque.next().unwrap(),
+            })
+            .collect();
+        let ctx = self.ctx;
+        let parts: Vec<Tally> = chunks.into_par_iter().map(|c| kernel::pair_chunk::<R, S, T, D, L>(ctx, c)).collect();
+        let mut t = Tally::default();
+        parts.iter().for_each(|p| t.add(p));
+        t
+    }
+}
+
+struct WallPass<'a, 'b> {
+    ctx: &'a Ctx<'b>,
+    walls: &'a [WallView],
+    list: &'a mut WallList,
+}
+
+impl KernelVisitor for WallPass<'_, '_> {
+    type Out = Result<Tally, (u32, u32)>;
+    fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(self) -> Self::Out {
+        let l = self.list;
+        let chunk = WallChunk {
+            pw: &l.pw,
+            active: &mut l.active,
+            ptr: &mut l.ptr,
+            anchor: &mut l.anchor,
+            twist: &mut l.twist,
+            stored: &mut l.stored,
+            force: &mut l.force,
+            torque: &mut l.torque,
+            record: &mut l.record,
+        };
+        kernel::wall_chunk::<R, S, T, D, L>(self.ctx, self.walls, chunk)
+    }
+}
+
+/// A grain simulation.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    pub material: Material,
+    pub effects: Effects,
+    layout: Layout,
+    /// Time step [s].
+    pub dt: f64,
+    /// Simulated time [s].
+    pub time: f64,
+    pub steps: u64,
+    /// Positions [cm], velocities [cm s⁻¹], angular velocities [rad s⁻¹].
+    pub pos: Vec<V3>,
+    pub vel: Vec<V3>,
+    pub omega: Vec<V3>,
+    /// Forces [dyn] and torques [dyn cm] of the current step.
+    pub force: Vec<V3>,
+    pub torque: Vec<V3>,
+    force_new: Vec<V3>,
+    torque_new: Vec<V3>,
+    /// Grains whose velocity is prescribed (they ignore forces and do not rotate).
+    kinematic: Vec<bool>,
+    pub walls: Vec<Wall>,
+    pairs: PairList,
+    wall_list: WallList,
+    /// Verlet skin [cm].
+    pub skin: f64,
+    ref_pos: Vec<V3>,
+    ref_walls: Vec<V3>,
+    pub rebuilds: u64,
+    pub ledger: Ledger,
+    /// Global velocity damping factor per step (sample preparation only, md-model §5.3).
+    pub velocity_damping: Option<f64>,
+    external_power: f64,
+    pub last_tally: Tally,
+}
+
+impl Simulation {
+    /// A simulation of `sample` (its contacts are kept with their state).
+    pub fn new(material: Material, effects: Effects, dt: f64, sample: &Sample) -> Result<Self, RunError> {
+        effects.validate()?;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(InputError::invalid("integrator.dt", "must be a positive time step in s").into());
+        }
+        if dt > MAX_DT_FRACTION * material.sliding_period * (1.0 + 1e-12) {
+            return Err(InputError::invalid(
+                "integrator.dt",
+                format!("Δt = {dt:e} s exceeds 0.05 P_slide = {:e} s (md-model §5.2)", MAX_DT_FRACTION * material.sliding_period),
+            )
+            .into());
+        }
+        let n = sample.len();
+        let check = |name: &str, v: &[V3], allow_empty: bool| -> Result<(), InputError> {
+            if !(v.len() == n || allow_empty && v.is_empty()) {
+                return Err(InputError::invalid(format!("sample.{name}"), format!("has {} entries for {n} grains", v.len())));
+            }
+            if let Some(k) = v.iter().position(|x| !x.iter().all(|c| c.is_finite())) {
+                return Err(InputError::invalid(format!("sample.{name}"), format!("grain {k} has a non-finite value")));
+            }
+            Ok(())
+        };
+        check("positions", &sample.positions, false)?;
+        check("velocities", &sample.velocities, false)?;
+        check("angular_velocities", &sample.angular_velocities, false)?;
+        check("forces", &sample.forces, true)?;
+        check("torques", &sample.torques, true)?;
+        let mut last = None;
+        for (k, c) in sample.contacts.iter().enumerate() {
+            if c.i >= c.j || c.j as usize >= n || last.is_some_and(|l| l >= (c.i, c.j)) {
+                return Err(InputError::invalid("sample.contacts", format!("contact {k} ({}, {}) is not sorted with i < j < N", c.i, c.j)).into());
+            }
+            last = Some((c.i, c.j));
+        }
+        let layout = Layout::of(&effects);
+        let mut sim = Self {
+            layout,
+            dt,
+            time: 0.0,
+            steps: 0,
+            pos: sample.positions.clone(),
+            vel: sample.velocities.clone(),
+            omega: sample.angular_velocities.clone(),
+            force: vec![V3::zeros(); n],
+            torque: vec![V3::zeros(); n],
+            force_new: vec![V3::zeros(); n],
+            torque_new: vec![V3::zeros(); n],
+            kinematic: vec![false; n],
+            walls: Vec::new(),
+            pairs: PairList::from_contacts(n, &sample.contacts, layout),
+            wall_list: WallList::default(),
+            skin: DEFAULT_SKIN_RADII * material.radius,
+            ref_pos: Vec::new(),
+            ref_walls: Vec::new(),
+            rebuilds: 0,
+            ledger: Ledger::default(),
+            velocity_damping: None,
+            external_power: 0.0,
+            last_tally: Tally::default(),
+            material,
+            effects,
+        };
+        sim.wall_list.clear(n);
+        sim.rebuild();
+        if sample.forces.len() == n && sample.torques.len() == n {
+            sim.force = sample.forces.clone();
+            sim.torque = sample.torques.clone();
+            sim.refresh_ledger_state()?;
+        } else {
+            sim.prime()?;
+        }
+        Ok(sim)
+    }
+
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+
+    /// Sets the Verlet skin [cm] (must exceed δ_c so that no bond can be missed).
+    pub fn set_skin(&mut self, skin: f64) -> Result<(), InputError> {
+        if !(skin.is_finite() && skin > 2.0 * self.material.wall.delta_c) {
+            return Err(InputError::invalid("integrator.skin_radii", "the Verlet skin must exceed 2δ_c (default 0.1 radii)"));
+        }
+        self.skin = skin;
+        self.rebuild();
+        Ok(())
+    }
+
+    /// Prescribes the velocity of grain `k` (it then ignores forces and does not rotate).
+    pub fn prescribe(&mut self, k: usize, velocity: V3) {
+        self.kinematic[k] = true;
+        self.vel[k] = velocity;
+        self.omega[k] = V3::zeros();
+    }
+
+    pub fn is_prescribed(&self, k: usize) -> bool {
+        self.kinematic[k]
+    }
+
+    /// Replaces the walls (wall contacts are dropped and re-detected).
+    pub fn set_walls(&mut self, walls: Vec<Wall>) -> Result<(), RunError> {
+        self.walls = walls;
+        self.wall_list.clear(self.len());
+        self.rebuild();
+        self.prime()
+    }
+
+    /// Number of active pair contacts.
+    pub fn contacts(&self) -> usize {
+        self.pairs.active_count()
+    }
+
+    /// Number of active wall contacts.
+    pub fn wall_contacts(&self) -> usize {
+        self.wall_list.active.iter().filter(|&&a| a).count()
+    }
+
+    /// Mean coordination number n_c = 2 N_c / N.
+    pub fn coordination_number(&self) -> f64 {
+        if self.is_empty() { 0.0 } else { 2.0 * self.contacts() as f64 / self.len() as f64 }
+    }
+
+    /// Contact count of each grain.
+    pub fn contact_counts(&self) -> Vec<u32> {
+        let mut c = vec![0u32; self.len()];
+        for (k, p) in self.pairs.ij.iter().enumerate() {
+            if self.pairs.active[k] {
+                c[p[0] as usize] += 1;
+                c[p[1] as usize] += 1;
+            }
+        }
+        c
+    }
+
+    /// The current state as a sample (forces and torques included, so it resumes exactly).
+    pub fn to_sample(&self, provenance: crate::sample::Provenance) -> Sample {
+        Sample {
+            material: self.material.params.clone(),
+            positions: self.pos.clone(),
+            velocities: self.vel.clone(),
+            angular_velocities: self.omega.clone(),
+            forces: self.force.clone(),
+            torques: self.torque.clone(),
+            contacts: self.pairs.to_contacts(&self.pos, self.material.radius, self.layout),
+            provenance,
+        }
+    }
+
+    /// Deletes every contact and re-detects them at d < 2r with relaxed springs
+    /// (md-model §7.1): stretched bonds in (2r, 2r + δ_c) are lost.
+    pub fn reset_contacts(&mut self) -> Result<(), RunError> {
+        let mut s = self.to_sample(Default::default());
+        s.detect_contacts(self.material.radius);
+        self.pairs = PairList::from_contacts(self.len(), &s.contacts, self.layout);
+        self.wall_list.clear(self.len());
+        self.rebuild();
+        self.prime()
+    }
+
+    fn rebuild(&mut self) {
+        let n = self.len();
+        let r = self.material.radius;
+        let cut = 2.0 * r + self.skin;
+        let grid = HashGrid::from_points(cut, &self.pos);
+        let pos = &self.pos;
+        let cut2 = cut * cut;
+        let candidates: Vec<Vec<u32>> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut v = Vec::new();
+                grid.for_each_candidate(&pos[i], cut, |j| {
+                    if j as usize > i && (pos[j as usize] - pos[i]).norm_squared() < cut2 {
+                        v.push(j);
+                    }
+                });
+                v.sort_unstable();
+                v
+            })
+            .collect();
+        self.pairs.rebuild(n, &candidates, self.layout);
+        let mut wc = Vec::new();
+        for (i, x) in self.pos.iter().enumerate() {
+            for (w, wall) in self.walls.iter().enumerate() {
+                if wall.distance(x) < r + self.skin {
+                    wc.push([i as u32, w as u32]);
+                }
+            }
+        }
+        self.wall_list.rebuild(n, &wc, self.layout);
+        self.ref_pos.clone_from(&self.pos);
+        self.ref_walls = self.walls.iter().map(|w| w.position).collect();
+        self.rebuilds += 1;
+    }
+
+    /// Largest squared displacement since the last rebuild; +∞ if a position is not finite.
+    fn max_displacement2(&self) -> f64 {
+        let parts: Vec<f64> = self
+            .pos
+            .par_chunks(GRAIN_CHUNK)
+            .zip(self.ref_pos.par_chunks(GRAIN_CHUNK))
+            .map(|(a, b)| {
+                a.iter().zip(b).fold(0.0f64, |m, (x, y)| {
+                    let d = (x - y).norm_squared();
+                    if d.is_finite() { m.max(d) } else { f64::INFINITY }
+                })
+            })
+            .collect();
+        parts.into_iter().fold(0.0, f64::max)
+    }
+
+    fn glue_planes(&self) -> Vec<(V3, V3)> {
+        self.walls.iter().filter(|w| w.glue).map(|w| (w.position, w.normal)).collect()
+    }
+
+    fn wall_views(&self) -> Vec<WallView> {
+        let glue_mult = self.effects.glue.map_or(1.0, |g| g.wall_multiplier);
+        self.walls
+            .iter()
+            .map(|w| WallView {
+                position: w.position,
+                normal: w.normal,
+                compression: w.modifiers.compression * if w.glue && self.effects.glue.is_some() { glue_mult } else { 1.0 },
+                rolling: w.modifiers.rolling,
+                sliding: w.modifiers.sliding,
+                twisting: w.modifiers.twisting,
+            })
+            .collect()
+    }
+
+    /// Evaluates all contacts at the current positions into `force_new`/`torque_new`.
+    /// With `frozen`, pointers are not rotated and twists not advanced (ω and τ taken as
+    /// zero), so a fresh or loaded state is evaluated without advancing it.
+    fn evaluate(&mut self, frozen: bool) -> Result<Tally, RunError> {
+        let m = &self.material;
+        let zeros;
+        let (omega, torque): (&[V3], &[V3]) = if frozen {
+            zeros = vec![V3::zeros(); self.len()];
+            (&zeros, &zeros)
+        } else {
+            (&self.omega, &self.torque)
+        };
+        let planes = self.glue_planes();
+        let views = self.wall_views();
+        let ctx = Ctx {
+            pos: &self.pos,
+            omega,
+            torque,
+            inv_inertia: 1.0 / m.moment_of_inertia,
+            dt: self.dt,
+            radius: m.radius,
+            pair: m.pair,
+            wall: m.wall,
+            normal_modifier: m.normal_modifier,
+            k_roll: m.k_roll,
+            k_slide: m.k_slide,
+            k_twist: m.k_twist,
+            k_roll_wall: m.k_roll_wall,
+            k_slide_wall: m.k_slide_wall,
+            k_twist_wall: m.k_twist_wall,
+            xi_roll: m.xi_roll_crit,
+            xi_slide: m.xi_slide_crit,
+            xi_slide_wall: m.xi_slide_crit_wall,
+            phi_twist: m.phi_twist_crit,
+            damp_visco: if self.effects.damping == Damping::Viscoelastic { m.visco_constant } else { 0.0 },
+            damp_constant: if self.effects.damping == Damping::Constant { m.constant_damping } else { 0.0 },
+            damp_start_zero: self.effects.damping_start == DampingStart::Zero,
+            glue: self.effects.glue,
+            glue_planes: &planes,
+        };
+        let mut tally = kernel::dispatch(&self.effects, PairPass { ctx: &ctx, pairs: &mut self.pairs });
+        if !self.walls.is_empty() {
+            let wt = kernel::dispatch(&self.effects, WallPass { ctx: &ctx, walls: &views, list: &mut self.wall_list })
+                .map_err(|(p, w)| RunError::Unstable {
+                    step: self.steps,
+                    message: format!(
+                        "grain {p} is behind wall '{}' (it overtook the grain): lower the wall speed or Δt",
+                        self.walls[w as usize].name
+                    ),
+                })?;
+            tally.add(&wt);
+        }
+        // Wall force records, summed in candidate order (deterministic).
+        for w in self.walls.iter_mut() {
+            w.force = V3::zeros();
+            w.force_on_grains = V3::zeros();
+        }
+        for (k, pw) in self.wall_list.pw.iter().enumerate() {
+            let w = &mut self.walls[pw[1] as usize];
+            w.force += self.wall_list.record[k];
+            w.force_on_grains += self.wall_list.force[k];
+        }
+        self.gather();
+        Ok(tally)
+    }
+
+    /// Per-grain sums of the contact results in a fixed order, plus gravity.
+    fn gather(&mut self) {
+        let p = &self.pairs;
+        let wl = &self.wall_list;
+        let torques = self.layout.torques;
+        let gravity = if self.effects.gravity { V3::new(0.0, -GRAVITY_CM_S2 * self.material.mass, 0.0) } else { V3::zeros() };
+        self.force_new
+            .par_chunks_mut(GRAIN_CHUNK)
+            .zip(self.torque_new.par_chunks_mut(GRAIN_CHUNK))
+            .enumerate()
+            .for_each(|(c, (fs, ts))| {
+                for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
+                    let g = c * GRAIN_CHUNK + o;
+                    let mut fa = gravity;
+                    let mut ta = V3::zeros();
+                    for k in p.first[g] as usize..p.first[g + 1] as usize {
+                        fa += p.force[k];
+                        if torques {
+                            ta += p.torque[k][0];
+                        }
+                    }
+                    for &k in &p.by_j[p.by_j_first[g] as usize..p.by_j_first[g + 1] as usize] {
+                        fa -= p.force[k as usize];
+                        if torques {
+                            ta += p.torque[k as usize][1];
+                        }
+                    }
+                    for k in wl.first[g] as usize..wl.first[g + 1] as usize {
+                        fa += wl.force[k];
+                        if torques {
+                            ta += wl.torque[k];
+                        }
+                    }
+                    *f = fa;
+                    *t = ta;
+                }
+            });
+    }
+
+    /// Forces of the current state without advancing it (start of a run).
+    fn prime(&mut self) -> Result<(), RunError> {
+        let t = self.evaluate(true)?;
+        std::mem::swap(&mut self.force, &mut self.force_new);
+        std::mem::swap(&mut self.torque, &mut self.torque_new);
+        self.book(&t);
+        self.external_power = self.external_power_now();
+        Ok(())
+    }
+
+    fn refresh_ledger_state(&mut self) -> Result<(), RunError> {
+        // Potentials of a loaded state: evaluate on a copy so that the state is untouched.
+        let mut probe = self.clone();
+        let t = probe.evaluate(true)?;
+        self.book(&t);
+        self.external_power = self.external_power_now();
+        Ok(())
+    }
+
+    fn book(&mut self, t: &Tally) {
+        self.last_tally = *t;
+        let l = &mut self.ledger;
+        l.contacts_made += t.made;
+        l.contacts_broken += t.broken;
+        l.wall_contacts_made += t.wall_made;
+        l.wall_contacts_broken += t.wall_broken;
+        if !self.effects.ledger {
+            return;
+        }
+        l.book(t);
+        let (m, inertia) = (self.material.mass, self.material.moment_of_inertia);
+        l.kinetic = 0.5 * m * det_sum(&self.vel, |v| v.norm_squared());
+        l.rotational = 0.5 * inertia * det_sum(&self.omega, |w| w.norm_squared());
+        l.potential_gravity = if self.effects.gravity { m * GRAVITY_CM_S2 * det_sum(&self.pos, |x| x.y) } else { 0.0 };
+    }
+
+    /// Power delivered to the grains by moving walls and prescribed grains [erg s⁻¹].
+    fn external_power_now(&self) -> f64 {
+        let walls: f64 = self.walls.iter().map(|w| w.force_on_grains.dot(&w.velocity)).sum();
+        let grains: f64 = (0..self.len()).filter(|&k| self.kinematic[k]).map(|k| self.force[k].dot(&self.vel[k])).sum();
+        walls + grains
+    }
+
+    /// One velocity-Verlet step.
+    pub fn step(&mut self) -> Result<(), RunError> {
+        let dt = self.dt;
+        let inv_m = 1.0 / self.material.mass;
+        let kin = &self.kinematic[..];
+        // Predictor (md-model §5.1 step 1).
+        self.pos
+            .par_chunks_mut(GRAIN_CHUNK)
+            .zip(self.vel.par_chunks(GRAIN_CHUNK))
+            .zip(self.force.par_chunks(GRAIN_CHUNK))
+            .enumerate()
+            .for_each(|(c, ((x, v), f))| {
+                for o in 0..x.len() {
+                    let acc = if kin[c * GRAIN_CHUNK + o] { V3::zeros() } else { f[o] * inv_m };
+                    x[o] += dt * v[o] + 0.5 * dt * dt * acc;
+                }
+            });
+        for w in self.walls.iter_mut() {
+            w.position += dt * w.velocity;
+        }
+        let d2 = self.max_displacement2();
+        if !d2.is_finite() {
+            let k = self.pos.iter().position(|x| !x.iter().all(|c| c.is_finite())).unwrap_or(0);
+            return Err(RunError::Unstable {
+                step: self.steps,
+                message: format!("grain {k} has a non-finite position: the run is unstable (reduce Δt)"),
+            });
+        }
+        let wall_moved = self.walls.iter().zip(&self.ref_walls).any(|(w, r)| (w.position - r).norm() >= 0.5 * self.skin);
+        if d2 >= 0.25 * self.skin * self.skin || wall_moved {
+            self.rebuild();
+        }
+        let tally = self.evaluate(false)?;
+        // Corrector (md-model §5.1 step 5).
+        let inv_i = 1.0 / self.material.moment_of_inertia;
+        let kin = &self.kinematic[..];
+        let (f0, f1, t0, t1) = (&self.force, &self.force_new, &self.torque, &self.torque_new);
+        self.vel
+            .par_chunks_mut(GRAIN_CHUNK)
+            .zip(self.omega.par_chunks_mut(GRAIN_CHUNK))
+            .enumerate()
+            .for_each(|(c, (v, w))| {
+                for o in 0..v.len() {
+                    let g = c * GRAIN_CHUNK + o;
+                    if kin[g] {
+                        continue;
+                    }
+                    v[o] += 0.5 * dt * (f0[g] + f1[g]) * inv_m;
+                    w[o] += 0.5 * dt * (t0[g] + t1[g]) * inv_i;
+                }
+            });
+        if let Some(f) = self.velocity_damping {
+            let before = if self.effects.ledger { self.kinetic_energy() } else { 0.0 };
+            for (k, (v, w)) in self.vel.iter_mut().zip(self.omega.iter_mut()).enumerate() {
+                if !self.kinematic[k] {
+                    *v *= f;
+                    *w *= f;
+                }
+            }
+            if self.effects.ledger {
+                self.ledger.dissipated_velocity_damping += before - self.kinetic_energy();
+            }
+        }
+        std::mem::swap(&mut self.force, &mut self.force_new);
+        std::mem::swap(&mut self.torque, &mut self.torque_new);
+        self.book(&tally);
+        let p = self.external_power_now();
+        self.ledger.external_work += 0.5 * (self.external_power + p) * dt;
+        self.external_power = p;
+        self.time += dt;
+        self.steps += 1;
+        Ok(())
+    }
+
+    /// Translational plus rotational kinetic energy [erg].
+    pub fn kinetic_energy(&self) -> f64 {
+        0.5 * self.material.mass * det_sum(&self.vel, |v| v.norm_squared())
+            + 0.5 * self.material.moment_of_inertia * det_sum(&self.omega, |w| w.norm_squared())
+    }
+
+    /// Total linear momentum [g cm s⁻¹].
+    pub fn momentum(&self) -> V3 {
+        self.vel.iter().fold(V3::zeros(), |a, v| a + v) * self.material.mass
+    }
+
+    /// Total angular momentum about the origin [g cm² s⁻¹].
+    pub fn angular_momentum(&self) -> V3 {
+        let m = self.material.mass;
+        let i = self.material.moment_of_inertia;
+        self.pos.iter().zip(&self.vel).zip(&self.omega).fold(V3::zeros(), |a, ((x, v), w)| a + m * x.cross(v) + i * w)
+    }
+}

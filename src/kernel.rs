@@ -1,0 +1,496 @@
+//! The pair and wall force kernels, monomorphised for the effect set of a run.
+//!
+//! Const parameters: `R`, `S`, `T` are the rolling, sliding and twisting springs
+//! (0 off, 1 elastic, 2 with inelastic limit), `D` normal damping, `L` the energy
+//! ledger. Each pair writes its result to its own slot; grains gather them in a fixed
+//! order (see [`crate::engine`]), so results do not depend on the thread count.
+
+use nalgebra::Vector3;
+
+use crate::contact::{jkr, pointers, rolling, sliding, twisting};
+use crate::effects::{Effects, Glue, GlueReference, Spring};
+use crate::ledger::Tally;
+use crate::material::JkrConstants;
+
+type V3 = Vector3<f64>;
+
+/// Calls `V::visit` with the const parameters of the effect set.
+pub trait KernelVisitor {
+    type Out;
+    fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(self) -> Self::Out;
+}
+
+pub fn dispatch<V: KernelVisitor>(fx: &Effects, v: V) -> V::Out {
+    match fx.rolling {
+        Spring::Off => d1::<V, 0>(fx, v),
+        Spring::Elastic => d1::<V, 1>(fx, v),
+        Spring::Inelastic => d1::<V, 2>(fx, v),
+    }
+}
+
+fn d1<V: KernelVisitor, const R: u8>(fx: &Effects, v: V) -> V::Out {
+    match fx.sliding {
+        Spring::Off => d2::<V, R, 0>(fx, v),
+        Spring::Elastic => d2::<V, R, 1>(fx, v),
+        Spring::Inelastic => d2::<V, R, 2>(fx, v),
+    }
+}
+
+fn d2<V: KernelVisitor, const R: u8, const S: u8>(fx: &Effects, v: V) -> V::Out {
+    match fx.twisting {
+        Spring::Off => d3::<V, R, S, 0>(fx, v),
+        Spring::Elastic => d3::<V, R, S, 1>(fx, v),
+        Spring::Inelastic => d3::<V, R, S, 2>(fx, v),
+    }
+}
+
+fn d3<V: KernelVisitor, const R: u8, const S: u8, const T: u8>(fx: &Effects, v: V) -> V::Out {
+    match (fx.damped(), fx.ledger) {
+        (false, false) => v.visit::<R, S, T, false, false>(),
+        (false, true) => v.visit::<R, S, T, false, true>(),
+        (true, false) => v.visit::<R, S, T, true, false>(),
+        (true, true) => v.visit::<R, S, T, true, true>(),
+    }
+}
+
+/// Read-only inputs shared by all contacts of a step.
+pub struct Ctx<'a> {
+    pub pos: &'a [V3],
+    pub omega: &'a [V3],
+    /// τ^n of the step (ω̇ = τ/I for the pointer rotation and the twist predictor).
+    pub torque: &'a [V3],
+    pub inv_inertia: f64,
+    pub dt: f64,
+    pub radius: f64,
+    pub pair: JkrConstants,
+    pub wall: JkrConstants,
+    pub normal_modifier: f64,
+    pub k_roll: f64,
+    pub k_slide: f64,
+    pub k_twist: f64,
+    pub k_roll_wall: f64,
+    pub k_slide_wall: f64,
+    pub k_twist_wall: f64,
+    pub xi_roll: f64,
+    pub xi_slide: f64,
+    pub xi_slide_wall: f64,
+    pub phi_twist: f64,
+    /// Damping coefficient = visco·a + constant [g s⁻¹].
+    pub damp_visco: f64,
+    pub damp_constant: f64,
+    /// Stored overlap of a new contact starts at zero (original code) instead of δ.
+    pub damp_start_zero: bool,
+    pub glue: Option<Glue>,
+    /// (point, inward normal) of the glue plates.
+    pub glue_planes: &'a [(V3, V3)],
+}
+
+impl Ctx<'_> {
+    #[inline]
+    fn kappa(&self, xi: &V3, xj: &V3) -> f64 {
+        let Some(g) = &self.glue else { return 1.0 };
+        let x = match g.reference {
+            GlueReference::Midpoint => 0.5 * (xi + xj),
+            GlueReference::HigherIndex => *xj,
+        };
+        let d = self.glue_planes.iter().map(|(p, n)| (x - p).dot(n)).fold(f64::INFINITY, f64::min);
+        g.kappa(d, self.radius)
+    }
+}
+
+/// Mutable slices of one chunk of the pair list.
+pub struct PairChunk<'a> {
+    pub ij: &'a [[u32; 2]],
+    pub active: &'a mut [bool],
+    pub ptr: &'a mut [[V3; 2]],
+    pub twist: &'a mut [f64],
+    pub stored: &'a mut [f64],
+    pub force: &'a mut [V3],
+    pub torque: &'a mut [[V3; 2]],
+}
+
+/// Potential energy of a pair's tangential springs [erg].
+#[inline]
+fn spring_energy<const R: u8, const S: u8>(c: &Ctx, n1: &V3, n2: &V3, n: &V3) -> f64 {
+    let mut u = 0.0;
+    if S > 0 {
+        u += sliding::potential(c.k_slide, c.radius, n1, n2, n);
+    }
+    if R > 0 {
+        u += rolling::potential(c.k_roll, c.pair.reduced_radius, n1, n2);
+    }
+    u
+}
+
+/// Evaluates every pair of a chunk (md-model §2–3); returns the chunk's tally.
+pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(
+    c: &Ctx,
+    ch: PairChunk,
+) -> Tally {
+    let mut t = Tally::default();
+    let touch2 = 4.0 * c.radius * c.radius;
+    let reach = 2.0 * c.radius + c.pair.delta_c;
+    let reach2 = reach * reach;
+    let ptrs = R > 0 || S > 0;
+    let torques = ptrs || T > 0;
+    for k in 0..ch.ij.len() {
+        let [i, j] = ch.ij[k];
+        let (i, j) = (i as usize, j as usize);
+        let (xi, xj) = (c.pos[i], c.pos[j]);
+        let dv = xi - xj;
+        let d2 = dv.norm_squared();
+        let mut created = false;
+        if !ch.active[k] {
+            if d2 >= touch2 {
+                ch.force[k] = V3::zeros();
+                if torques {
+                    ch.torque[k] = [V3::zeros(); 2];
+                }
+                continue;
+            }
+            // Contact made on touching, d < 2r (md-model §2 hysteresis).
+            created = true;
+            ch.active[k] = true;
+            t.made += 1;
+            let dist = d2.sqrt();
+            let n = dv / dist;
+            if ptrs {
+                ch.ptr[k] = [-n, n];
+            }
+            if T > 0 {
+                ch.twist[k] = 0.0;
+            }
+            if D {
+                ch.stored[k] = if c.damp_start_zero { 0.0 } else { 2.0 * c.radius - dist };
+            }
+        } else if d2 > reach2 {
+            // Broken beyond 2r + δ_c: book the potential left in the bond (md-model §3.6).
+            ch.active[k] = false;
+            t.broken += 1;
+            if L {
+                let n = dv / d2.sqrt();
+                let mut u = c.kappa(&xi, &xj) * c.normal_modifier * jkr::potential(&c.pair, c.pair.a_c);
+                if ptrs {
+                    let [n1, n2] = ch.ptr[k];
+                    u += spring_energy::<R, S>(c, &n1, &n2, &n);
+                }
+                if T > 0 {
+                    u += twisting::potential(c.k_twist, ch.twist[k]);
+                }
+                t.d_contact += u;
+            }
+            ch.force[k] = V3::zeros();
+            if torques {
+                ch.torque[k] = [V3::zeros(); 2];
+            }
+            continue;
+        }
+        t.active += 1;
+        let dist = d2.sqrt();
+        let n = dv / dist;
+        let delta = 2.0 * c.radius - dist;
+        // JKR normal force (Wada et al. 2007 Eq. 3) with m_n and the glue factor κ.
+        let a = jkr::contact_radius(&c.pair, delta);
+        let scale = c.kappa(&xi, &xj) * c.normal_modifier;
+        let mut fn_ = scale * jkr::force(&c.pair, a);
+        if L {
+            let u = scale * jkr::potential(&c.pair, a);
+            t.u_normal += u;
+            if created {
+                t.d_contact -= u;
+            }
+        }
+        if D {
+            // F += c a v_n, v_n from the backward difference of δ (md-model §2).
+            let vn = (delta - ch.stored[k]) / c.dt;
+            let fd = (c.damp_visco * a + c.damp_constant) * vn;
+            fn_ += fd;
+            ch.stored[k] = delta;
+            if L {
+                t.d_damp += fd * vn * c.dt;
+            }
+        }
+        let mut f = fn_ * n;
+        let mut ti = V3::zeros();
+        let mut tj = V3::zeros();
+        if ptrs {
+            let [mut n1, mut n2] = ch.ptr[k];
+            if !created {
+                let wi_dot = c.torque[i] * c.inv_inertia;
+                let wj_dot = c.torque[j] * c.inv_inertia;
+                n1 = pointers::rotate(&n1, &c.omega[i], &wi_dot, c.dt);
+                n2 = pointers::rotate(&n2, &c.omega[j], &wj_dot, c.dt);
+            }
+            // Inelastic limits, sliding first, then rolling on the corrected pointers
+            // (md-model §3.5); the released elastic energy is booked exactly.
+            if S == 2 {
+                let e0 = if L { spring_energy::<R, S>(c, &n1, &n2, &n) } else { 0.0 };
+                if sliding::limit(&mut n1, &mut n2, &n, c.radius, c.xi_slide) && L {
+                    t.d_slide += e0 - spring_energy::<R, S>(c, &n1, &n2, &n);
+                }
+            }
+            if R == 2 {
+                let e0 = if L { spring_energy::<R, S>(c, &n1, &n2, &n) } else { 0.0 };
+                if rolling::limit_pair(&mut n1, &mut n2, c.pair.reduced_radius, c.xi_roll) && L {
+                    t.d_roll += e0 - spring_energy::<R, S>(c, &n1, &n2, &n);
+                }
+            }
+            if S > 0 {
+                let (fs, tsi, tsj) = sliding::force_torque(c.k_slide, c.radius, &n1, &n2, &n, dist);
+                f += fs;
+                ti += tsi;
+                tj += tsj;
+            }
+            if R > 0 {
+                let tr = rolling::torque(c.k_roll, c.pair.reduced_radius, &n1, &n2);
+                ti += tr;
+                tj -= tr;
+            }
+            if L {
+                if S > 0 {
+                    t.u_slide += sliding::potential(c.k_slide, c.radius, &n1, &n2, &n);
+                }
+                if R > 0 {
+                    t.u_roll += rolling::potential(c.k_roll, c.pair.reduced_radius, &n1, &n2);
+                }
+            }
+            ch.ptr[k] = [n1, n2];
+        }
+        if T > 0 {
+            let mut phi = ch.twist[k];
+            if !created {
+                let rel = (c.omega[i] - c.omega[j]).dot(&n);
+                let rel_rate = (c.torque[i] - c.torque[j]).dot(&n) * c.inv_inertia;
+                phi = twisting::advance(phi, rel, rel_rate, c.dt);
+            }
+            if T == 2 {
+                let lim = twisting::limit(phi, c.phi_twist);
+                if L && lim != phi {
+                    t.d_twist += twisting::potential(c.k_twist, phi) - twisting::potential(c.k_twist, lim);
+                }
+                phi = lim;
+            }
+            ch.twist[k] = phi;
+            let tt = -c.k_twist * phi * n;
+            ti += tt;
+            tj -= tt;
+            if L {
+                t.u_twist += twisting::potential(c.k_twist, phi);
+            }
+        }
+        ch.force[k] = f;
+        if torques {
+            ch.torque[k] = [ti, tj];
+        }
+    }
+    t
+}
+
+/// The wall contacts (md-model §4.2), all in one chunk.
+pub struct WallChunk<'a> {
+    /// (grain, wall) pairs.
+    pub pw: &'a [[u32; 2]],
+    pub active: &'a mut [bool],
+    /// Grain pointer n1 (rolling or sliding on).
+    pub ptr: &'a mut [V3],
+    /// Sliding anchor relative to the wall position (sliding on).
+    pub anchor: &'a mut [V3],
+    pub twist: &'a mut [f64],
+    pub stored: &'a mut [f64],
+    /// Force on the grain, damping included.
+    pub force: &'a mut [V3],
+    pub torque: &'a mut [V3],
+    /// Force on the wall, damping excluded (md-model §4.3).
+    pub record: &'a mut [V3],
+}
+
+/// What the wall kernel needs of each wall.
+#[derive(Clone, Copy)]
+pub struct WallView {
+    pub position: V3,
+    pub normal: V3,
+    pub compression: f64,
+    pub rolling: f64,
+    pub sliding: f64,
+    pub twisting: f64,
+}
+
+/// Evaluates the wall contacts; a grain found behind a wall is returned as an error
+/// (grain, wall) instead of being pulled through (md-model §8.3).
+pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(
+    c: &Ctx,
+    walls: &[WallView],
+    ch: WallChunk,
+) -> Result<Tally, (u32, u32)> {
+    let mut t = Tally::default();
+    let w_jkr = &c.wall;
+    let ptrs = R > 0 || S > 0;
+    let torques = ptrs || T > 0;
+    for k in 0..ch.pw.len() {
+        let [p, w] = ch.pw[k];
+        let wall = &walls[w as usize];
+        let x = c.pos[p as usize];
+        let nw = wall.normal;
+        let dist = (x - wall.position).dot(&nw);
+        let delta = c.radius - dist;
+        let mut created = false;
+        if !ch.active[k] {
+            if delta <= 0.0 {
+                ch.force[k] = V3::zeros();
+                ch.record[k] = V3::zeros();
+                if torques {
+                    ch.torque[k] = V3::zeros();
+                }
+                continue;
+            }
+            created = true;
+            ch.active[k] = true;
+            t.wall_made += 1;
+            if ptrs {
+                ch.ptr[k] = -nw;
+            }
+            if S > 0 {
+                ch.anchor[k] = x - dist * nw - wall.position;
+            }
+            if T > 0 {
+                ch.twist[k] = 0.0;
+            }
+            if D {
+                ch.stored[k] = if c.damp_start_zero { 0.0 } else { delta };
+            }
+        } else if delta < -w_jkr.delta_c {
+            ch.active[k] = false;
+            t.wall_broken += 1;
+            if L {
+                let mut u = wall.compression * c.normal_modifier * jkr::potential(w_jkr, w_jkr.a_c);
+                if R > 0 {
+                    u += rolling::potential(wall.rolling * c.k_roll_wall, c.radius, &ch.ptr[k], &nw);
+                }
+                if S > 0 {
+                    let s = x - (ch.anchor[k] + wall.position) + c.radius * ch.ptr[k];
+                    let xi = s - s.dot(&nw) * nw;
+                    u += 0.5 * wall.sliding * c.k_slide_wall * xi.norm_squared();
+                }
+                if T > 0 {
+                    u += twisting::potential(wall.twisting * c.k_twist_wall, ch.twist[k]);
+                }
+                t.d_wall += u;
+            }
+            ch.force[k] = V3::zeros();
+            ch.record[k] = V3::zeros();
+            if torques {
+                ch.torque[k] = V3::zeros();
+            }
+            continue;
+        }
+        if dist <= 0.0 {
+            return Err((p, w));
+        }
+        t.wall_active += 1;
+        // JKR with the wall's reduced radius R_w = r (paper §4.1).
+        let a = jkr::contact_radius(w_jkr, delta);
+        let scale = wall.compression * c.normal_modifier;
+        let mut fn_ = scale * jkr::force(w_jkr, a);
+        if L {
+            let u = scale * jkr::potential(w_jkr, a);
+            t.u_wall += u;
+            if created {
+                t.d_wall -= u;
+            }
+        }
+        let mut record = -fn_ * nw;
+        if D {
+            let vn = (delta - ch.stored[k]) / c.dt;
+            let fd = (c.damp_visco * a + c.damp_constant) * vn;
+            fn_ += fd;
+            ch.stored[k] = delta;
+            if L {
+                t.d_damp += fd * vn * c.dt;
+            }
+        }
+        let mut f = fn_ * nw;
+        let mut tq = V3::zeros();
+        if ptrs {
+            let mut n1 = ch.ptr[k];
+            if !created {
+                let w_dot = c.torque[p as usize] * c.inv_inertia;
+                n1 = pointers::rotate(&n1, &c.omega[p as usize], &w_dot, c.dt);
+            }
+            let k_r = wall.rolling * c.k_roll_wall;
+            let k_s = wall.sliding * c.k_slide_wall;
+            let slide_xi = |n1: &V3, anchor: &V3| {
+                let s = x - (anchor + wall.position) + c.radius * n1;
+                s - s.dot(&nw) * nw
+            };
+            if R == 2 {
+                let e0 = if L { rolling::potential(k_r, c.radius, &n1, &nw) } else { 0.0 };
+                if let Some(dn1) = rolling::limit_wall(&mut n1, &nw, c.radius, c.xi_roll) {
+                    if S > 0 {
+                        // Shift the anchor so that the sliding displacement is unchanged.
+                        let shift = c.radius * (dn1 - dn1.dot(&nw) * nw);
+                        ch.anchor[k] += shift;
+                    }
+                    if L {
+                        t.d_roll += e0 - rolling::potential(k_r, c.radius, &n1, &nw);
+                    }
+                }
+            }
+            if R > 0 {
+                tq += rolling::torque(k_r, c.radius, &n1, &nw);
+                if L {
+                    t.u_roll += rolling::potential(k_r, c.radius, &n1, &nw);
+                }
+            }
+            if S > 0 {
+                let mut xi = slide_xi(&n1, &ch.anchor[k]);
+                if S == 2 {
+                    let m = xi.norm();
+                    let crit = c.xi_slide_wall;
+                    if m > crit {
+                        // The anchor follows the grain: |ξ| back to the threshold.
+                        ch.anchor[k] += (1.0 - crit / m) * xi;
+                        let xi_new = slide_xi(&n1, &ch.anchor[k]);
+                        if L {
+                            t.d_slide += 0.5 * k_s * (xi.norm_squared() - xi_new.norm_squared());
+                        }
+                        xi = xi_new;
+                    }
+                }
+                let fs = -k_s * xi;
+                f += fs;
+                record -= fs;
+                tq += -k_s * c.radius * n1.cross(&xi);
+                if L {
+                    t.u_slide += 0.5 * k_s * xi.norm_squared();
+                }
+            }
+            ch.ptr[k] = n1;
+        }
+        if T > 0 {
+            let k_t = wall.twisting * c.k_twist_wall;
+            let mut phi = ch.twist[k];
+            if !created {
+                let wp = c.omega[p as usize];
+                phi = twisting::advance(phi, wp.dot(&nw), c.torque[p as usize].dot(&nw) * c.inv_inertia, c.dt);
+            }
+            if T == 2 {
+                let lim = twisting::limit(phi, c.phi_twist);
+                if L && lim != phi {
+                    t.d_twist += twisting::potential(k_t, phi) - twisting::potential(k_t, lim);
+                }
+                phi = lim;
+            }
+            ch.twist[k] = phi;
+            tq += -k_t * phi * nw;
+            if L {
+                t.u_twist += twisting::potential(k_t, phi);
+            }
+        }
+        ch.force[k] = f;
+        ch.record[k] = record;
+        if torques {
+            ch.torque[k] = tq;
+        }
+    }
+    Ok(t)
+}
