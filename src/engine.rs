@@ -256,11 +256,18 @@ impl Simulation {
         Ok(())
     }
 
-    /// Prescribes the velocity of grain `k` (it then ignores forces and does not rotate).
-    pub fn prescribe(&mut self, k: usize, velocity: V3) {
+    /// Prescribes the velocity and angular velocity of grain `k` (it then ignores the
+    /// forces and torques on it, which are still recorded).
+    pub fn prescribe(&mut self, k: usize, velocity: V3, omega: V3) {
         self.kinematic[k] = true;
         self.vel[k] = velocity;
-        self.omega[k] = V3::zeros();
+        self.omega[k] = omega;
+    }
+
+    /// State array lengths (pointers, twist, stored overlap) of the pair list: zero for
+    /// a disabled effect.
+    pub fn state_sizes(&self) -> [usize; 3] {
+        [self.pairs.ptr.len(), self.pairs.twist.len(), self.pairs.stored.len()]
     }
 
     pub fn is_prescribed(&self, k: usize) -> bool {
@@ -403,9 +410,14 @@ impl Simulation {
     fn evaluate(&mut self, frozen: bool) -> Result<Tally, RunError> {
         let m = &self.material;
         let zeros;
+        let masked;
         let (omega, torque): (&[V3], &[V3]) = if frozen {
             zeros = vec![V3::zeros(); self.len()];
             (&zeros, &zeros)
+        } else if self.kinematic.iter().any(|&k| k) {
+            // Prescribed grains do not accelerate: their ω̇ is zero.
+            masked = self.torque.iter().zip(&self.kinematic).map(|(t, &k)| if k { V3::zeros() } else { *t }).collect::<Vec<_>>();
+            (&self.omega, &masked)
         } else {
             (&self.omega, &self.torque)
         };
@@ -541,7 +553,10 @@ impl Simulation {
     /// Power delivered to the grains by moving walls and prescribed grains [erg s⁻¹].
     fn external_power_now(&self) -> f64 {
         let walls: f64 = self.walls.iter().map(|w| w.force_on_grains.dot(&w.velocity)).sum();
-        let grains: f64 = (0..self.len()).filter(|&k| self.kinematic[k]).map(|k| self.force[k].dot(&self.vel[k])).sum();
+        let grains: f64 = (0..self.len())
+            .filter(|&k| self.kinematic[k])
+            .map(|k| self.force[k].dot(&self.vel[k]) + self.torque[k].dot(&self.omega[k]))
+            .sum();
         walls + grains
     }
 

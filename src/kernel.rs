@@ -222,17 +222,20 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 n2 = pointers::rotate(&n2, &c.omega[j], &wj_dot, c.dt);
             }
             // Inelastic limits, sliding first, then rolling on the corrected pointers
-            // (md-model §3.5); the released elastic energy is booked exactly.
+            // (md-model §3.5); each dissipates k ξ_crit × slip, the work of the yield
+            // force, which matches the trapezoidal work of the integrator.
             if S == 2 {
-                let e0 = if L { spring_energy::<R, S>(c, &n1, &n2, &n) } else { 0.0 };
-                if sliding::limit(&mut n1, &mut n2, &n, c.radius, c.xi_slide) && L {
-                    t.d_slide += e0 - spring_energy::<R, S>(c, &n1, &n2, &n);
+                if let Some(slip) = sliding::limit(&mut n1, &mut n2, &n, c.radius, c.xi_slide) {
+                    if L {
+                        t.d_slide += c.k_slide * c.xi_slide * slip;
+                    }
                 }
             }
             if R == 2 {
-                let e0 = if L { spring_energy::<R, S>(c, &n1, &n2, &n) } else { 0.0 };
-                if rolling::limit_pair(&mut n1, &mut n2, c.pair.reduced_radius, c.xi_roll) && L {
-                    t.d_roll += e0 - spring_energy::<R, S>(c, &n1, &n2, &n);
+                if let Some(slip) = rolling::limit_pair(&mut n1, &mut n2, c.pair.reduced_radius, c.xi_roll) {
+                    if L {
+                        t.d_roll += c.k_roll * c.xi_roll * slip;
+                    }
                 }
             }
             if S > 0 {
@@ -264,11 +267,10 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 phi = twisting::advance(phi, rel, rel_rate, c.dt);
             }
             if T == 2 {
-                let lim = twisting::limit(phi, c.phi_twist);
-                if L && lim != phi {
-                    t.d_twist += twisting::potential(c.k_twist, phi) - twisting::potential(c.k_twist, lim);
+                if L {
+                    t.d_twist += twisting::dissipation(c.k_twist, phi, c.phi_twist);
                 }
-                phi = lim;
+                phi = twisting::limit(phi, c.phi_twist);
             }
             ch.twist[k] = phi;
             let tt = -c.k_twist * phi * n;
@@ -423,15 +425,14 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 s - s.dot(&nw) * nw
             };
             if R == 2 {
-                let e0 = if L { rolling::potential(k_r, c.radius, &n1, &nw) } else { 0.0 };
-                if let Some(dn1) = rolling::limit_wall(&mut n1, &nw, c.radius, c.xi_roll) {
+                if let Some((dn1, slip)) = rolling::limit_wall(&mut n1, &nw, c.radius, c.xi_roll) {
                     if S > 0 {
                         // Shift the anchor so that the sliding displacement is unchanged.
                         let shift = c.radius * (dn1 - dn1.dot(&nw) * nw);
                         ch.anchor[k] += shift;
                     }
                     if L {
-                        t.d_roll += e0 - rolling::potential(k_r, c.radius, &n1, &nw);
+                        t.d_roll += k_r * c.xi_roll * slip;
                     }
                 }
             }
@@ -449,11 +450,10 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                     if m > crit {
                         // The anchor follows the grain: |ξ| back to the threshold.
                         ch.anchor[k] += (1.0 - crit / m) * xi;
-                        let xi_new = slide_xi(&n1, &ch.anchor[k]);
                         if L {
-                            t.d_slide += 0.5 * k_s * (xi.norm_squared() - xi_new.norm_squared());
+                            t.d_slide += k_s * crit * (m - crit);
                         }
-                        xi = xi_new;
+                        xi = slide_xi(&n1, &ch.anchor[k]);
                     }
                 }
                 let fs = -k_s * xi;
@@ -474,11 +474,10 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 phi = twisting::advance(phi, wp.dot(&nw), c.torque[p as usize].dot(&nw) * c.inv_inertia, c.dt);
             }
             if T == 2 {
-                let lim = twisting::limit(phi, c.phi_twist);
-                if L && lim != phi {
-                    t.d_twist += twisting::potential(k_t, phi) - twisting::potential(k_t, lim);
+                if L {
+                    t.d_twist += twisting::dissipation(k_t, phi, c.phi_twist);
                 }
-                phi = lim;
+                phi = twisting::limit(phi, c.phi_twist);
             }
             ch.twist[k] = phi;
             tq += -k_t * phi * nw;

@@ -14,14 +14,15 @@ pub fn zeta(n1: &Vector3<f64>, n2: &Vector3<f64>, nc: &Vector3<f64>) -> (Vector3
 }
 
 /// Inelastic limit: if |ξ_s| = r|ζ| > ξ_crit, moves both pointers so that the
-/// displacement returns to the threshold (md-model §3.5 step 1). Returns true if it fired.
+/// displacement returns to the threshold (md-model §3.5 step 1). Returns the slip
+/// |ξ_s| − ξ_crit if it fired (the energy dissipated is k_s ξ_crit × slip).
 #[inline]
-pub fn limit(n1: &mut Vector3<f64>, n2: &mut Vector3<f64>, nc: &Vector3<f64>, radius: f64, xi_crit: f64) -> bool {
+pub fn limit(n1: &mut Vector3<f64>, n2: &mut Vector3<f64>, nc: &Vector3<f64>, radius: f64, xi_crit: f64) -> Option<f64> {
     let (z, _) = zeta(n1, n2, nc);
     let d = radius * z;
     let dn = d.norm();
     if dn <= xi_crit {
-        return false;
+        return None;
     }
     let c = (1.0 - xi_crit / dn) * d;
     let a1 = correction_factor(n1, &c);
@@ -30,7 +31,7 @@ pub fn limit(n1: &mut Vector3<f64>, n2: &mut Vector3<f64>, nc: &Vector3<f64>, ra
     *n2 += a2 / (2.0 * radius) * c;
     n1.normalize_mut();
     n2.normalize_mut();
-    true
+    Some(dn - xi_crit)
 }
 
 /// Force on grain i, torque on i and torque on j from U_s = ½ k_s r² |ζ|²

@@ -15,6 +15,13 @@ pub fn limit(phi: f64, phi_crit: f64) -> f64 {
     if phi.abs() > phi_crit { phi_crit.copysign(phi) } else { phi }
 }
 
+/// Energy dissipated by a limit: the work k_t φ_crit (|φ| − φ_crit) of the yield torque
+/// over the slip (md-model §3.5 note 5).
+#[inline]
+pub fn dissipation(k_t: f64, phi: f64, phi_crit: f64) -> f64 {
+    k_t * phi_crit * (phi.abs() - phi_crit).max(0.0)
+}
+
 /// Elastic energy ½ k_t φ² [erg].
 #[inline]
 pub fn potential(k_t: f64, phi: f64) -> f64 {
