@@ -634,6 +634,17 @@ impl Simulation {
         Ok(())
     }
 
+    /// Replaces the grain velocities (e.g. a random start) and updates the ledger.
+    pub fn set_velocities(&mut self, vel: Vec<V3>) {
+        assert_eq!(vel.len(), self.len());
+        self.vel = vel;
+        let t = self.last_tally;
+        let l = self.ledger;
+        self.book(&Tally { made: 0, broken: 0, wall_made: 0, wall_broken: 0, d_roll: 0.0, d_slide: 0.0, d_twist: 0.0, d_damp: 0.0, d_contact: 0.0, d_wall: 0.0, ..t });
+        self.ledger.contacts_made = l.contacts_made;
+        self.ledger.contacts_broken = l.contacts_broken;
+    }
+
     /// Translational plus rotational kinetic energy [erg].
     pub fn kinetic_energy(&self) -> f64 {
         0.5 * self.material.mass * det_sum(&self.vel, |v| v.norm_squared())

@@ -1,0 +1,151 @@
+//! The scene file (TOML): what to simulate and with which effects. Every table rejects
+//! unknown keys; values are validated with messages that name the key and the fix.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::effects::Effects;
+use crate::engine::{DEFAULT_DT_FRACTION, DEFAULT_SKIN_RADII};
+use crate::error::InputError;
+use crate::generate::GeneratorSpec;
+use crate::material::MaterialParams;
+
+/// `[scene]`: name and seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneInfo {
+    pub name: String,
+    /// Seed of every random stream of the scene.
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default)]
+    pub description: String,
+}
+
+/// `[integrator]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Integrator {
+    /// Δt as a fraction of the sliding period P_slide = 2π√(m/k_s) (≤ 0.05).
+    pub dt_fraction: f64,
+    /// Verlet skin in grain radii.
+    pub skin_radii: f64,
+}
+
+impl Default for Integrator {
+    fn default() -> Self {
+        Self { dt_fraction: DEFAULT_DT_FRACTION, skin_radii: DEFAULT_SKIN_RADII }
+    }
+}
+
+/// `[output]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Output {
+    /// Write a row of `series.csv` every this many steps.
+    pub series_every: u64,
+    /// Also write the final sample (`sample.dcs`) and an OVITO file (`sample.xyz`).
+    pub write_sample: bool,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Self { series_every: 1000, write_sample: false }
+    }
+}
+
+/// `[experiment]`: what the run does.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Experiment {
+    /// Two grains at equilibrium; grain 0 fixed, grain 1 pulled away along x at
+    /// `speed_cm_s` until the contact breaks.
+    PairPulloff {
+        #[serde(default = "default_pull_speed")]
+        speed_cm_s: f64,
+    },
+    /// Free evolution of the sample for `steps` steps, optionally started with random
+    /// isotropic grain velocities of magnitude `initial_speed_cm_s` (zero net momentum).
+    Free {
+        steps: u64,
+        #[serde(default)]
+        initial_speed_cm_s: f64,
+    },
+    /// Build the sample and write it (no time stepping).
+    Generate,
+}
+
+fn default_pull_speed() -> f64 {
+    0.5
+}
+
+/// A whole scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    pub scene: SceneInfo,
+    #[serde(default)]
+    pub material: MaterialParams,
+    #[serde(default)]
+    pub effects: Effects,
+    #[serde(default)]
+    pub integrator: Integrator,
+    #[serde(default)]
+    pub sample: Option<GeneratorSpec>,
+    pub experiment: Experiment,
+    #[serde(default)]
+    pub output: Output,
+}
+
+impl Scene {
+    /// Parses and validates a scene from TOML text; `origin` names it in messages.
+    pub fn parse(text: &str, origin: &Path) -> Result<Self, InputError> {
+        let scene: Scene = toml::from_str(text).map_err(|e| InputError::file(origin, format!("not a valid scene: {e}")))?;
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    pub fn read(path: &Path) -> Result<Self, InputError> {
+        let text = std::fs::read_to_string(path).map_err(|e| InputError::file(path, format!("cannot read the scene: {e}")))?;
+        Self::parse(&text, path)
+    }
+
+    pub fn validate(&self) -> Result<(), InputError> {
+        self.effects.validate()?;
+        let i = &self.integrator;
+        if !(i.skin_radii.is_finite() && i.skin_radii > 0.0) {
+            return Err(InputError::invalid("integrator.skin_radii", "must be a positive number of radii (default 0.1)"));
+        }
+        if self.output.series_every == 0 {
+            return Err(InputError::invalid("output.series_every", "must be at least 1 step"));
+        }
+        match &self.experiment {
+            Experiment::PairPulloff { speed_cm_s } => {
+                if !(speed_cm_s.is_finite() && *speed_cm_s > 0.0 && *speed_cm_s <= 100.0) {
+                    return Err(InputError::invalid(
+                        "experiment.speed_cm_s",
+                        "must lie in (0, 100] cm/s; the quasi-static pull-off needs ≤ 1 cm/s",
+                    ));
+                }
+            }
+            Experiment::Free { steps, initial_speed_cm_s } => {
+                if *steps == 0 {
+                    return Err(InputError::invalid("experiment.steps", "must be at least 1"));
+                }
+                if !(initial_speed_cm_s.is_finite() && *initial_speed_cm_s >= 0.0) {
+                    return Err(InputError::invalid("experiment.initial_speed_cm_s", "must be a non-negative speed in cm/s"));
+                }
+                if self.sample.is_none() {
+                    return Err(InputError::invalid("sample", "a `free` experiment needs a [sample] table (e.g. method = \"bam\")"));
+                }
+            }
+            Experiment::Generate => {
+                if self.sample.is_none() {
+                    return Err(InputError::invalid("sample", "a `generate` experiment needs a [sample] table"));
+                }
+            }
+        }
+        Ok(())
+    }
+}
