@@ -20,6 +20,8 @@ pub struct Layout {
     pub anchor: bool,
     pub twist: bool,
     pub stored: bool,
+    /// The previous damping force, for the trapezoidal damping work (ledger only).
+    pub damp_force: bool,
     pub torques: bool,
 }
 
@@ -30,6 +32,7 @@ impl Layout {
             anchor: fx.sliding.on(),
             twist: fx.twisting.on(),
             stored: fx.damped(),
+            damp_force: fx.damped() && fx.ledger,
             torques: fx.pointers() || fx.twisting.on(),
         }
     }
@@ -43,6 +46,7 @@ pub struct PairList {
     pub ptr: Vec<[V3; 2]>,
     pub twist: Vec<f64>,
     pub stored: Vec<f64>,
+    pub damp_force: Vec<f64>,
     pub force: Vec<V3>,
     pub torque: Vec<[V3; 2]>,
     /// CSR offsets of the pairs by i (length N + 1).
@@ -117,6 +121,9 @@ impl PairList {
         if layout.stored {
             self.stored.push(old.stored[o]);
         }
+        if layout.damp_force {
+            self.damp_force.push(old.damp_force[o]);
+        }
         self.force.push(V3::zeros());
         if layout.torques {
             self.torque.push([V3::zeros(); 2]);
@@ -134,6 +141,9 @@ impl PairList {
         }
         if layout.stored {
             self.stored.push(0.0);
+        }
+        if layout.damp_force {
+            self.damp_force.push(0.0);
         }
         self.force.push(V3::zeros());
         if layout.torques {
@@ -156,6 +166,9 @@ impl PairList {
             }
             if layout.stored {
                 l.stored.push(c.delta_stored);
+            }
+            if layout.damp_force {
+                l.damp_force.push(0.0);
             }
             l.force.push(V3::zeros());
             if layout.torques {
@@ -223,6 +236,7 @@ pub struct WallList {
     pub anchor: Vec<V3>,
     pub twist: Vec<f64>,
     pub stored: Vec<f64>,
+    pub damp_force: Vec<f64>,
     pub force: Vec<V3>,
     pub torque: Vec<V3>,
     pub record: Vec<V3>,
@@ -288,6 +302,9 @@ impl WallList {
         if layout.stored {
             self.stored.push(old.stored[o]);
         }
+        if layout.damp_force {
+            self.damp_force.push(old.damp_force[o]);
+        }
         self.push_outputs(layout);
     }
 
@@ -305,6 +322,9 @@ impl WallList {
         }
         if layout.stored {
             self.stored.push(0.0);
+        }
+        if layout.damp_force {
+            self.damp_force.push(0.0);
         }
         self.push_outputs(layout);
     }

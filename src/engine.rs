@@ -78,6 +78,7 @@ impl KernelVisitor for PairPass<'_, '_> {
         let mut ptr = split(&mut p.ptr, PAIR_CHUNK, n).into_iter();
         let mut twist = split(&mut p.twist, PAIR_CHUNK, n).into_iter();
         let mut stored = split(&mut p.stored, PAIR_CHUNK, n).into_iter();
+        let mut damp_force = split(&mut p.damp_force, PAIR_CHUNK, n).into_iter();
         let mut force = split(&mut p.force, PAIR_CHUNK, n).into_iter();
         let mut torque = split(&mut p.torque, PAIR_CHUNK, n).into_iter();
         let chunks: Vec<PairChunk> = ij
@@ -88,6 +89,7 @@ impl KernelVisitor for PairPass<'_, '_> {
                 ptr: ptr.next().unwrap(),
                 twist: twist.next().unwrap(),
                 stored: stored.next().unwrap(),
+                damp_force: damp_force.next().unwrap(),
                 force: force.next().unwrap(),
                 torque: torque.next().unwrap(),
             })
@@ -117,6 +119,7 @@ impl KernelVisitor for WallPass<'_, '_> {
             anchor: &mut l.anchor,
             twist: &mut l.twist,
             stored: &mut l.stored,
+            damp_force: &mut l.damp_force,
             force: &mut l.force,
             torque: &mut l.torque,
             record: &mut l.record,

@@ -105,6 +105,7 @@ pub struct PairChunk<'a> {
     pub ptr: &'a mut [[V3; 2]],
     pub twist: &'a mut [f64],
     pub stored: &'a mut [f64],
+    pub damp_force: &'a mut [f64],
     pub force: &'a mut [V3],
     pub torque: &'a mut [[V3; 2]],
 }
@@ -162,6 +163,9 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             }
             if D {
                 ch.stored[k] = if c.damp_start_zero { 0.0 } else { 2.0 * c.radius - dist };
+                if L {
+                    ch.damp_force[k] = 0.0;
+                }
             }
         } else if d2 > reach2 {
             // Broken beyond 2r + δ_c: book the potential left in the bond (md-model §3.6).
@@ -207,7 +211,10 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             fn_ += fd;
             ch.stored[k] = delta;
             if L {
-                t.d_damp += fd * vn * c.dt;
+                // Trapezoidal work of the damping force over the step, consistent with
+                // the velocity-Verlet energy change to O(Δt³) per step.
+                t.d_damp += 0.5 * (ch.damp_force[k] + fd) * vn * c.dt;
+                ch.damp_force[k] = fd;
             }
         }
         let mut f = fn_ * n;
@@ -299,6 +306,7 @@ pub struct WallChunk<'a> {
     pub anchor: &'a mut [V3],
     pub twist: &'a mut [f64],
     pub stored: &'a mut [f64],
+    pub damp_force: &'a mut [f64],
     /// Force on the grain, damping included.
     pub force: &'a mut [V3],
     pub torque: &'a mut [V3],
@@ -359,6 +367,9 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             }
             if D {
                 ch.stored[k] = if c.damp_start_zero { 0.0 } else { delta };
+                if L {
+                    ch.damp_force[k] = 0.0;
+                }
             }
         } else if delta < -w_jkr.delta_c {
             ch.active[k] = false;
@@ -407,7 +418,10 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             fn_ += fd;
             ch.stored[k] = delta;
             if L {
-                t.d_damp += fd * vn * c.dt;
+                // Trapezoidal work of the damping force over the step, consistent with
+                // the velocity-Verlet energy change to O(Δt³) per step.
+                t.d_damp += 0.5 * (ch.damp_force[k] + fd) * vn * c.dt;
+                ch.damp_force[k] = fd;
             }
         }
         let mut f = fn_ * nw;
