@@ -7,9 +7,10 @@
 //! forces at x^{n+1}; grains gather their contacts' results in a fixed order;
 //! corrector v^{n+1} = v^n + ½Δt (F^n + F^{n+1})/m (same for ω with I).
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
+use crate::contact::pointers;
 use crate::contacts::{Layout, PairList, WallList};
 use crate::effects::{Damping, DampingStart, Effects};
 use crate::error::{InputError, RunError};
@@ -148,6 +149,8 @@ pub struct Simulation {
     pub torque: Vec<V3>,
     force_new: Vec<V3>,
     torque_new: Vec<V3>,
+    /// Per-grain pointer rotation of the current step (scratch; empty without pointers).
+    rot: Vec<Matrix3<f64>>,
     /// Grains whose velocity is prescribed (they ignore forces and do not rotate).
     kinematic: Vec<bool>,
     pub walls: Vec<Wall>,
@@ -214,6 +217,7 @@ impl Simulation {
             torque: vec![V3::zeros(); n],
             force_new: vec![V3::zeros(); n],
             torque_new: vec![V3::zeros(); n],
+            rot: Vec::new(),
             kinematic: vec![false; n],
             walls: Vec::new(),
             pairs: PairList::from_contacts(n, &sample.contacts, layout),
@@ -283,6 +287,16 @@ impl Simulation {
         self.wall_list.clear(self.len());
         self.rebuild();
         self.prime()
+    }
+
+    /// Switches the glue near the plates flagged `glue` on or off (the contact layout does
+    /// not change).
+    pub fn set_glue(&mut self, glue: Option<crate::effects::Glue>) -> Result<(), InputError> {
+        if let Some(g) = &glue {
+            g.validate()?;
+        }
+        self.effects.glue = glue;
+        Ok(())
     }
 
     /// Number of active pair contacts.
@@ -426,11 +440,23 @@ impl Simulation {
         };
         let planes = self.glue_planes();
         let views = self.wall_views();
+        let inv_inertia = 1.0 / m.moment_of_inertia;
+        let dt = self.dt;
+        if self.layout.pointers {
+            self.rot.resize(omega.len(), Matrix3::identity());
+            self.rot.par_chunks_mut(GRAIN_CHUNK).enumerate().for_each(|(c, rs)| {
+                for (o, r) in rs.iter_mut().enumerate() {
+                    let g = c * GRAIN_CHUNK + o;
+                    *r = pointers::step_rotation(&omega[g], &(torque[g] * inv_inertia), dt);
+                }
+            });
+        }
         let ctx = Ctx {
             pos: &self.pos,
             omega,
             torque,
-            inv_inertia: 1.0 / m.moment_of_inertia,
+            rot: &self.rot,
+            inv_inertia,
             dt: self.dt,
             radius: m.radius,
             pair: m.pair,

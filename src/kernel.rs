@@ -5,7 +5,7 @@
 //! ledger. Each pair writes its result to its own slot; grains gather them in a fixed
 //! order (see [`crate::engine`]), so results do not depend on the thread count.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 use crate::contact::{jkr, pointers, rolling, sliding, twisting};
 use crate::effects::{Effects, Glue, GlueReference, Spring};
@@ -60,6 +60,8 @@ pub struct Ctx<'a> {
     /// τ^n of the step (ω̇ = τ/I for the pointer rotation and the twist predictor).
     pub torque: &'a [V3],
     pub inv_inertia: f64,
+    /// Per-grain pointer rotation of the step (empty when no pointers are stored).
+    pub rot: &'a [Matrix3<f64>],
     pub dt: f64,
     pub radius: f64,
     pub pair: JkrConstants,
@@ -223,19 +225,18 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         if ptrs {
             let [mut n1, mut n2] = ch.ptr[k];
             if !created {
-                let wi_dot = c.torque[i] * c.inv_inertia;
-                let wj_dot = c.torque[j] * c.inv_inertia;
-                n1 = pointers::rotate(&n1, &c.omega[i], &wi_dot, c.dt);
-                n2 = pointers::rotate(&n2, &c.omega[j], &wj_dot, c.dt);
+                n1 = pointers::apply(&c.rot[i], &n1);
+                n2 = pointers::apply(&c.rot[j], &n2);
             }
             // Inelastic limits, sliding first, then rolling on the corrected pointers
             // (md-model §3.5); each dissipates k ξ_crit × slip, the work of the yield
             // force, which matches the trapezoidal work of the integrator.
-            if S == 2 {
-                if let Some(slip) = sliding::limit(&mut n1, &mut n2, &n, c.radius, c.xi_slide) {
-                    if L {
-                        t.d_slide += c.k_slide * c.xi_slide * slip;
-                    }
+            let (mut z, mut dn_n) = (V3::zeros(), 0.0);
+            if S > 0 {
+                let slip;
+                (z, dn_n, slip) = sliding::limited_zeta(S == 2, &mut n1, &mut n2, &n, c.radius, c.xi_slide);
+                if L {
+                    t.d_slide += c.k_slide * c.xi_slide * slip;
                 }
             }
             if R == 2 {
@@ -243,10 +244,13 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                     if L {
                         t.d_roll += c.k_roll * c.xi_roll * slip;
                     }
+                    if S > 0 {
+                        (z, dn_n) = sliding::zeta(&n1, &n2, &n);
+                    }
                 }
             }
             if S > 0 {
-                let (fs, tsi, tsj) = sliding::force_torque(c.k_slide, c.radius, &n1, &n2, &n, dist);
+                let (fs, tsi, tsj) = sliding::force_torque_from(c.k_slide, c.radius, &n1, &n2, &z, dn_n, dist);
                 f += fs;
                 ti += tsi;
                 tj += tsj;
@@ -258,7 +262,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             }
             if L {
                 if S > 0 {
-                    t.u_slide += sliding::potential(c.k_slide, c.radius, &n1, &n2, &n);
+                    t.u_slide += 0.5 * c.k_slide * c.radius * c.radius * z.norm_squared();
                 }
                 if R > 0 {
                     t.u_roll += rolling::potential(c.k_roll, c.pair.reduced_radius, &n1, &n2);
@@ -429,8 +433,7 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         if ptrs {
             let mut n1 = ch.ptr[k];
             if !created {
-                let w_dot = c.torque[p as usize] * c.inv_inertia;
-                n1 = pointers::rotate(&n1, &c.omega[p as usize], &w_dot, c.dt);
+                n1 = pointers::apply(&c.rot[p as usize], &n1);
             }
             let k_r = wall.rolling * c.k_roll_wall;
             let k_s = wall.sliding * c.k_slide_wall;

@@ -6,8 +6,10 @@ use crate::material::JkrConstants;
 /// Maximum Newton iterations of the a(δ) solve. Near the double root at δ = −δ_c the
 /// convergence is only linear; 60 iterations reach round-off even there.
 pub const MAX_NEWTON_ITERATIONS: u32 = 60;
-/// Relative step size at which the Newton iteration stops.
-pub const NEWTON_TOLERANCE: f64 = 1e-14;
+/// Relative Newton step below which the iteration stops: with quadratic convergence the
+/// iterate after such a step is accurate to ~(1e-7)² = 1e-14 (near the double root at
+/// −δ_c the overlap residual is quadratic in the error of a, so it stays below 1e-12).
+pub const NEWTON_TOLERANCE: f64 = 1e-7;
 
 /// Overlap for a given contact radius, δ/δ₀ = 3α² − 2α^{1/2} with α = a/a₀
 /// (Wada et al. 2007 Eq. 4; md-model §2).

@@ -1,7 +1,7 @@
 //! Contact pointers (Wada et al. 2007 §2.2): unit vectors fixed in each grain's body
 //! frame, pointing at the contact when it was made; stored in the space frame here.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 /// Rotates a body-fixed unit vector over one step by the grain's rotation
 /// θ = ωΔt + ½ω̇Δt² (second-order Taylor of q̇ = ½(0, ω)⊗q; md-model §3.1), then
@@ -11,6 +11,21 @@ pub fn rotate(n: &Vector3<f64>, omega: &Vector3<f64>, omega_dot: &Vector3<f64>, 
     let wn = omega.cross(n);
     let m = n + dt * wn + 0.5 * dt * dt * (omega_dot.cross(n) + omega.cross(&wn));
     m / m.norm()
+}
+
+/// The same rotation as a linear map, M = I + Δt[ω]× + ½Δt²([ω̇]× + [ω]×[ω]×), built once
+/// per grain and step and applied to each of its contact pointers with [`apply`].
+#[inline]
+pub fn step_rotation(omega: &Vector3<f64>, omega_dot: &Vector3<f64>, dt: f64) -> Matrix3<f64> {
+    let w = omega.cross_matrix();
+    Matrix3::identity() + dt * w + 0.5 * dt * dt * (omega_dot.cross_matrix() + w * w)
+}
+
+/// Applies a step rotation to a pointer and renormalises.
+#[inline]
+pub fn apply(m: &Matrix3<f64>, n: &Vector3<f64>) -> Vector3<f64> {
+    let v = m * n;
+    v / v.norm()
 }
 
 /// The Wada et al. 2007 (appendix) factor α = 1/(1 − (n·c)²/|c|²) that compensates for
@@ -35,5 +50,9 @@ mod tests {
         let angle = m.y.atan2(m.x);
         assert!((angle - 1e-3).abs() < 1e-9, "angle {angle}");
         assert!((m.norm() - 1.0).abs() < 1e-15);
+        let w_dot = Vector3::new(3e14, -1e14, 2e14);
+        let a = rotate(&n, &omega, &w_dot, dt);
+        let b = apply(&step_rotation(&omega, &w_dot, dt), &n);
+        assert!((a - b).norm() < 1e-15, "matrix and vector forms differ: {a:?} {b:?}");
     }
 }

@@ -34,6 +34,41 @@ pub fn limit(n1: &mut Vector3<f64>, n2: &mut Vector3<f64>, nc: &Vector3<f64>, ra
     Some(dn - xi_crit)
 }
 
+/// ζ after the inelastic limit (if `inelastic`; md-model §3.5 step 1), computed once; returns
+/// (ζ, Δn·n_c, slip) with slip > 0 if the limit fired.
+#[inline]
+pub fn limited_zeta(
+    inelastic: bool,
+    n1: &mut Vector3<f64>,
+    n2: &mut Vector3<f64>,
+    nc: &Vector3<f64>,
+    radius: f64,
+    xi_crit: f64,
+) -> (Vector3<f64>, f64, f64) {
+    let (z, dn_n) = zeta(n1, n2, nc);
+    if inelastic && radius * radius * z.norm_squared() > xi_crit * xi_crit {
+        let slip = limit(n1, n2, nc, radius, xi_crit).unwrap_or(0.0);
+        let (z, dn_n) = zeta(n1, n2, nc);
+        return (z, dn_n, slip);
+    }
+    (z, dn_n, 0.0)
+}
+
+/// Force on grain i and torques on i and j for a given ζ (see [`force_torque`]).
+#[inline]
+pub fn force_torque_from(
+    k_s: f64,
+    radius: f64,
+    n1: &Vector3<f64>,
+    n2: &Vector3<f64>,
+    z: &Vector3<f64>,
+    dn_n: f64,
+    dist: f64,
+) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+    let kr2 = k_s * radius * radius;
+    (kr2 * dn_n / dist * z, -kr2 * n1.cross(z), kr2 * n2.cross(z))
+}
+
 /// Force on grain i, torque on i and torque on j from U_s = ½ k_s r² |ζ|²
 /// (md-model §3.2): F_i = k_s r² (Δn·n_c)/d ζ, τ_i = −k_s r² n1×ζ, τ_j = k_s r² n2×ζ.
 #[inline]
@@ -46,8 +81,7 @@ pub fn force_torque(
     dist: f64,
 ) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
     let (z, dn_n) = zeta(n1, n2, nc);
-    let kr2 = k_s * radius * radius;
-    (kr2 * dn_n / dist * z, -kr2 * n1.cross(&z), kr2 * n2.cross(&z))
+    force_torque_from(k_s, radius, n1, n2, &z, dn_n, dist)
 }
 
 /// Elastic energy ½ k_s r² |ζ|² [erg].
