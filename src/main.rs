@@ -33,6 +33,41 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Fit a strength table (power law, exponential or Güttler) with uncertainties.
+    Fit(dustcal_calibration::cli::FitArgs),
+    /// Write a material table (T, S, Σ on a φ grid) for the SPH solver.
+    Table(dustcal_calibration::cli::TableArgs),
+    /// Run a porous-SPH scene (`dustcal sph SCENE.toml --out DIR`), or compare shear
+    /// models on it (`dustcal sph compare SCENE.toml --models A,B,C,D --out DIR`).
+    Sph(SphCommand),
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct SphCommand {
+    #[command(subcommand)]
+    sub: Option<SphSub>,
+    /// Scene file (TOML), e.g. sph/scenes/unconfined-compression.toml.
+    #[arg(required = true)]
+    scene: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, required = true)]
+    out: Option<PathBuf>,
+    /// Override the scene's shear model (A, B, C or D).
+    #[arg(long)]
+    model: Option<String>,
+    /// Override the particle spacing numerics.dx_m [m].
+    #[arg(long)]
+    dx: Option<f64>,
+    /// Worker threads (results are identical for any count).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+#[derive(Subcommand)]
+enum SphSub {
+    /// Run a scene under several shear models; writes DIR/comparison.csv and .json.
+    Compare(dustcal_sph::cli::CompareArgs),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +75,16 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run { scene, out, quiet } => run(&scene, &out, quiet, false),
         Command::Generate { scene, out, quiet } => run(&scene, &out, quiet, true),
+        Command::Fit(args) => dustcal_calibration::cli::run_fit(&args),
+        Command::Table(args) => dustcal_calibration::cli::run_table(&args),
+        Command::Sph(SphCommand { sub: Some(SphSub::Compare(args)), .. }) => dustcal_sph::cli::run_compare(args),
+        Command::Sph(SphCommand { sub: None, scene, out, model, dx, threads }) => dustcal_sph::cli::run_scene(dustcal_sph::cli::SphArgs {
+            scene: scene.expect("clap requires the scene"),
+            out: out.expect("clap requires --out"),
+            model,
+            dx,
+            threads,
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
