@@ -16,7 +16,8 @@ fn cake(n: usize) -> Sample {
         "method = \"bam\"\nmigration = \"center\"\nparticles = {n}\nm1 = 1.0\nm2 = 0.85\n"
     ))
     .expect("valid generator spec");
-    spec.build(&Material::silicate(), 7, None).expect("BAM builds")
+    spec.build(&Material::silicate(), 7, None)
+        .expect("BAM builds")
 }
 
 fn bench(c: &mut Criterion) {
@@ -25,8 +26,22 @@ fn bench(c: &mut Criterion) {
     let dt = DEFAULT_DT_FRACTION * m.sliding_period;
     let sets = [
         ("all", Effects::default()),
-        ("all+ledger", Effects { ledger: true, ..Effects::default() }),
-        ("no-tangential", Effects { rolling: Spring::Off, sliding: Spring::Off, twisting: Spring::Off, ..Effects::default() }),
+        (
+            "all+ledger",
+            Effects {
+                ledger: true,
+                ..Effects::default()
+            },
+        ),
+        (
+            "no-tangential",
+            Effects {
+                rolling: Spring::Off,
+                sliding: Spring::Off,
+                twisting: Spring::Off,
+                ..Effects::default()
+            },
+        ),
         ("jkr-only", Effects::none()),
     ];
     let mut g = c.benchmark_group("step-20k");
@@ -34,14 +49,24 @@ fn bench(c: &mut Criterion) {
     g.measurement_time(std::time::Duration::from_secs(6));
     g.throughput(Throughput::Elements(sample.len() as u64));
     for threads in [1usize, 2] {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         for (name, fx) in &sets {
             if threads == 1 && *name != "all" {
                 continue;
             }
             let mut sim = pool.install(|| Simulation::new(m.clone(), *fx, dt, &sample).unwrap());
-            eprintln!("{name}/{threads}t: {} grains, {} contacts (n_c = {:.2})", sim.len(), sim.contacts(), sim.coordination_number());
-            g.bench_function(format!("{name}/{threads}t"), |b| b.iter(|| pool.install(|| sim.step().unwrap())));
+            eprintln!(
+                "{name}/{threads}t: {} grains, {} contacts (n_c = {:.2})",
+                sim.len(),
+                sim.contacts(),
+                sim.coordination_number()
+            );
+            g.bench_function(format!("{name}/{threads}t"), |b| {
+                b.iter(|| pool.install(|| sim.step().unwrap()))
+            });
         }
     }
     g.finish();

@@ -339,6 +339,9 @@ impl WallList {
 
     /// Drops every wall contact (walls removed or replaced).
     pub fn clear(&mut self, n: usize) {
-        *self = WallList { first: vec![0; n + 1], ..Default::default() };
+        *self = WallList {
+            first: vec![0; n + 1],
+            ..Default::default()
+        };
     }
 }

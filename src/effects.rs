@@ -75,7 +75,12 @@ pub struct Glue {
 
 impl Default for Glue {
     fn default() -> Self {
-        Self { kappa_max: 2.0, distance_radii: 8.0, reference: GlueReference::Midpoint, wall_multiplier: 1.0 }
+        Self {
+            kappa_max: 2.0,
+            distance_radii: 8.0,
+            reference: GlueReference::Midpoint,
+            wall_multiplier: 1.0,
+        }
     }
 }
 
@@ -88,13 +93,22 @@ impl Glue {
 
     pub fn validate(&self) -> Result<(), InputError> {
         if !(self.kappa_max.is_finite() && self.kappa_max >= 1.0) {
-            return Err(InputError::invalid("effects.glue.kappa_max", "must be ≥ 1 (1 = no glue; the paper uses 2)"));
+            return Err(InputError::invalid(
+                "effects.glue.kappa_max",
+                "must be ≥ 1 (1 = no glue; the paper uses 2)",
+            ));
         }
         if !(self.distance_radii.is_finite() && self.distance_radii > 0.0) {
-            return Err(InputError::invalid("effects.glue.distance_radii", "must be a positive number of radii (paper: 8)"));
+            return Err(InputError::invalid(
+                "effects.glue.distance_radii",
+                "must be a positive number of radii (paper: 8)",
+            ));
         }
         if !(self.wall_multiplier.is_finite() && self.wall_multiplier > 0.0) {
-            return Err(InputError::invalid("effects.glue.wall_multiplier", "must be positive (1 = unchanged)"));
+            return Err(InputError::invalid(
+                "effects.glue.wall_multiplier",
+                "must be positive (1 = unchanged)",
+            ));
         }
         Ok(())
     }

@@ -39,7 +39,10 @@ const GRAIN_CHUNK: usize = 2048;
 /// Time step from a fraction of the sliding period, validated.
 pub fn time_step(material: &Material, fraction: f64) -> Result<f64, InputError> {
     if !(fraction.is_finite() && fraction > 0.0) {
-        return Err(InputError::invalid("integrator.dt_fraction", "must be a positive fraction of the sliding period (default 1/40 = 0.025)"));
+        return Err(InputError::invalid(
+            "integrator.dt_fraction",
+            "must be a positive fraction of the sliding period (default 1/40 = 0.025)",
+        ));
     }
     if fraction > MAX_DT_FRACTION {
         return Err(InputError::invalid(
@@ -56,12 +59,19 @@ pub fn time_step(material: &Material, fraction: f64) -> Result<f64, InputError> 
 /// Sums fixed chunks in parallel, then the partial sums in order: deterministic for any
 /// thread count.
 fn det_sum<T: Sync>(items: &[T], f: impl Fn(&T) -> f64 + Sync) -> f64 {
-    let parts: Vec<f64> = items.par_chunks(GRAIN_CHUNK).map(|c| c.iter().map(&f).sum()).collect();
+    let parts: Vec<f64> = items
+        .par_chunks(GRAIN_CHUNK)
+        .map(|c| c.iter().map(&f).sum())
+        .collect();
     parts.iter().sum()
 }
 
 fn split<T>(v: &mut [T], chunk: usize, n: usize) -> Vec<&mut [T]> {
-    if v.is_empty() { (0..n).map(|_| Default::default()).collect() } else { v.chunks_mut(chunk).collect() }
+    if v.is_empty() {
+        (0..n).map(|_| Default::default()).collect()
+    } else {
+        v.chunks_mut(chunk).collect()
+    }
 }
 
 struct PairPass<'a, 'b> {
@@ -96,7 +106,10 @@ impl KernelVisitor for PairPass<'_, '_> {
             })
             .collect();
         let ctx = self.ctx;
-        let parts: Vec<Tally> = chunks.into_par_iter().map(|c| kernel::pair_chunk::<R, S, T, D, L>(ctx, c)).collect();
+        let parts: Vec<Tally> = chunks
+            .into_par_iter()
+            .map(|c| kernel::pair_chunk::<R, S, T, D, L>(ctx, c))
+            .collect();
         let mut t = Tally::default();
         parts.iter().for_each(|p| t.add(p));
         t
@@ -111,7 +124,9 @@ struct WallPass<'a, 'b> {
 
 impl KernelVisitor for WallPass<'_, '_> {
     type Out = Result<Tally, (u32, u32)>;
-    fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(self) -> Self::Out {
+    fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(
+        self,
+    ) -> Self::Out {
         let l = self.list;
         let chunk = WallChunk {
             pw: &l.pw,
@@ -170,25 +185,41 @@ pub struct Simulation {
 
 impl Simulation {
     /// A simulation of `sample` (its contacts are kept with their state).
-    pub fn new(material: Material, effects: Effects, dt: f64, sample: &Sample) -> Result<Self, RunError> {
+    pub fn new(
+        material: Material,
+        effects: Effects,
+        dt: f64,
+        sample: &Sample,
+    ) -> Result<Self, RunError> {
         effects.validate()?;
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(InputError::invalid("integrator.dt", "must be a positive time step in s").into());
+            return Err(
+                InputError::invalid("integrator.dt", "must be a positive time step in s").into(),
+            );
         }
         if dt > MAX_DT_FRACTION * material.sliding_period * (1.0 + 1e-12) {
             return Err(InputError::invalid(
                 "integrator.dt",
-                format!("Δt = {dt:e} s exceeds 0.05 P_slide = {:e} s (md-model §5.2)", MAX_DT_FRACTION * material.sliding_period),
+                format!(
+                    "Δt = {dt:e} s exceeds 0.05 P_slide = {:e} s (md-model §5.2)",
+                    MAX_DT_FRACTION * material.sliding_period
+                ),
             )
             .into());
         }
         let n = sample.len();
         let check = |name: &str, v: &[V3], allow_empty: bool| -> Result<(), InputError> {
             if !(v.len() == n || allow_empty && v.is_empty()) {
-                return Err(InputError::invalid(format!("sample.{name}"), format!("has {} entries for {n} grains", v.len())));
+                return Err(InputError::invalid(
+                    format!("sample.{name}"),
+                    format!("has {} entries for {n} grains", v.len()),
+                ));
             }
             if let Some(k) = v.iter().position(|x| !x.iter().all(|c| c.is_finite())) {
-                return Err(InputError::invalid(format!("sample.{name}"), format!("grain {k} has a non-finite value")));
+                return Err(InputError::invalid(
+                    format!("sample.{name}"),
+                    format!("grain {k} has a non-finite value"),
+                ));
             }
             Ok(())
         };
@@ -200,7 +231,14 @@ impl Simulation {
         let mut last = None;
         for (k, c) in sample.contacts.iter().enumerate() {
             if c.i >= c.j || c.j as usize >= n || last.is_some_and(|l| l >= (c.i, c.j)) {
-                return Err(InputError::invalid("sample.contacts", format!("contact {k} ({}, {}) is not sorted with i < j < N", c.i, c.j)).into());
+                return Err(InputError::invalid(
+                    "sample.contacts",
+                    format!(
+                        "contact {k} ({}, {}) is not sorted with i < j < N",
+                        c.i, c.j
+                    ),
+                )
+                .into());
             }
             last = Some((c.i, c.j));
         }
@@ -256,7 +294,10 @@ impl Simulation {
     /// Sets the Verlet skin [cm] (must exceed δ_c so that no bond can be missed).
     pub fn set_skin(&mut self, skin: f64) -> Result<(), InputError> {
         if !(skin.is_finite() && skin > 2.0 * self.material.wall.delta_c) {
-            return Err(InputError::invalid("integrator.skin_radii", "the Verlet skin must exceed 2δ_c (default 0.1 radii)"));
+            return Err(InputError::invalid(
+                "integrator.skin_radii",
+                "the Verlet skin must exceed 2δ_c (default 0.1 radii)",
+            ));
         }
         self.skin = skin;
         self.rebuild();
@@ -274,7 +315,11 @@ impl Simulation {
     /// State array lengths (pointers, twist, stored overlap) of the pair list: zero for
     /// a disabled effect.
     pub fn state_sizes(&self) -> [usize; 3] {
-        [self.pairs.ptr.len(), self.pairs.twist.len(), self.pairs.stored.len()]
+        [
+            self.pairs.ptr.len(),
+            self.pairs.twist.len(),
+            self.pairs.stored.len(),
+        ]
     }
 
     pub fn is_prescribed(&self, k: usize) -> bool {
@@ -311,7 +356,11 @@ impl Simulation {
 
     /// Mean coordination number n_c = 2 N_c / N.
     pub fn coordination_number(&self) -> f64 {
-        if self.is_empty() { 0.0 } else { 2.0 * self.contacts() as f64 / self.len() as f64 }
+        if self.is_empty() {
+            0.0
+        } else {
+            2.0 * self.contacts() as f64 / self.len() as f64
+        }
     }
 
     /// Contact count of each grain.
@@ -335,7 +384,9 @@ impl Simulation {
             angular_velocities: self.omega.clone(),
             forces: self.force.clone(),
             torques: self.torque.clone(),
-            contacts: self.pairs.to_contacts(&self.pos, self.material.radius, self.layout),
+            contacts: self
+                .pairs
+                .to_contacts(&self.pos, self.material.radius, self.layout),
             provenance,
         }
     }
@@ -395,7 +446,11 @@ impl Simulation {
             .map(|(a, b)| {
                 a.iter().zip(b).fold(0.0f64, |m, (x, y)| {
                     let d = (x - y).norm_squared();
-                    if d.is_finite() { m.max(d) } else { f64::INFINITY }
+                    if d.is_finite() {
+                        m.max(d)
+                    } else {
+                        f64::INFINITY
+                    }
                 })
             })
             .collect();
@@ -403,7 +458,11 @@ impl Simulation {
     }
 
     fn glue_planes(&self) -> Vec<(V3, V3)> {
-        self.walls.iter().filter(|w| w.glue).map(|w| (w.position, w.normal)).collect()
+        self.walls
+            .iter()
+            .filter(|w| w.glue)
+            .map(|w| (w.position, w.normal))
+            .collect()
     }
 
     fn wall_views(&self) -> Vec<WallView> {
@@ -413,7 +472,12 @@ impl Simulation {
             .map(|w| WallView {
                 position: w.position,
                 normal: w.normal,
-                compression: w.modifiers.compression * if w.glue && self.effects.glue.is_some() { glue_mult } else { 1.0 },
+                compression: w.modifiers.compression
+                    * if w.glue && self.effects.glue.is_some() {
+                        glue_mult
+                    } else {
+                        1.0
+                    },
                 rolling: w.modifiers.rolling,
                 sliding: w.modifiers.sliding,
                 twisting: w.modifiers.twisting,
@@ -433,7 +497,12 @@ impl Simulation {
             (&zeros, &zeros)
         } else if self.kinematic.iter().any(|&k| k) {
             // Prescribed grains do not accelerate: their ω̇ is zero.
-            masked = self.torque.iter().zip(&self.kinematic).map(|(t, &k)| if k { V3::zeros() } else { *t }).collect::<Vec<_>>();
+            masked = self
+                .torque
+                .iter()
+                .zip(&self.kinematic)
+                .map(|(t, &k)| if k { V3::zeros() } else { *t })
+                .collect::<Vec<_>>();
             (&self.omega, &masked)
         } else {
             (&self.omega, &self.torque)
@@ -444,12 +513,15 @@ impl Simulation {
         let dt = self.dt;
         if self.layout.pointers {
             self.rot.resize(omega.len(), Matrix3::identity());
-            self.rot.par_chunks_mut(GRAIN_CHUNK).enumerate().for_each(|(c, rs)| {
-                for (o, r) in rs.iter_mut().enumerate() {
-                    let g = c * GRAIN_CHUNK + o;
-                    *r = pointers::step_rotation(&omega[g], &(torque[g] * inv_inertia), dt);
-                }
-            });
+            self.rot
+                .par_chunks_mut(GRAIN_CHUNK)
+                .enumerate()
+                .for_each(|(c, rs)| {
+                    for (o, r) in rs.iter_mut().enumerate() {
+                        let g = c * GRAIN_CHUNK + o;
+                        *r = pointers::step_rotation(&omega[g], &(torque[g] * inv_inertia), dt);
+                    }
+                });
         }
         let ctx = Ctx {
             pos: &self.pos,
@@ -472,13 +544,27 @@ impl Simulation {
             xi_slide: m.xi_slide_crit,
             xi_slide_wall: m.xi_slide_crit_wall,
             phi_twist: m.phi_twist_crit,
-            damp_visco: if self.effects.damping == Damping::Viscoelastic { m.visco_constant } else { 0.0 },
-            damp_constant: if self.effects.damping == Damping::Constant { m.constant_damping } else { 0.0 },
+            damp_visco: if self.effects.damping == Damping::Viscoelastic {
+                m.visco_constant
+            } else {
+                0.0
+            },
+            damp_constant: if self.effects.damping == Damping::Constant {
+                m.constant_damping
+            } else {
+                0.0
+            },
             damp_start_zero: self.effects.damping_start == DampingStart::Zero,
             glue: self.effects.glue,
             glue_planes: &planes,
         };
-        let mut tally = kernel::dispatch(&self.effects, PairPass { ctx: &ctx, pairs: &mut self.pairs });
+        let mut tally = kernel::dispatch(
+            &self.effects,
+            PairPass {
+                ctx: &ctx,
+                pairs: &mut self.pairs,
+            },
+        );
         if !self.walls.is_empty() {
             let wt = kernel::dispatch(&self.effects, WallPass { ctx: &ctx, walls: &views, list: &mut self.wall_list })
                 .map_err(|(p, w)| RunError::Unstable {
@@ -509,7 +595,11 @@ impl Simulation {
         let p = &self.pairs;
         let wl = &self.wall_list;
         let torques = self.layout.torques;
-        let gravity = if self.effects.gravity { V3::new(0.0, -GRAVITY_CM_S2 * self.material.mass, 0.0) } else { V3::zeros() };
+        let gravity = if self.effects.gravity {
+            V3::new(0.0, -GRAVITY_CM_S2 * self.material.mass, 0.0)
+        } else {
+            V3::zeros()
+        };
         self.force_new
             .par_chunks_mut(GRAIN_CHUNK)
             .zip(self.torque_new.par_chunks_mut(GRAIN_CHUNK))
@@ -576,12 +666,20 @@ impl Simulation {
         let (m, inertia) = (self.material.mass, self.material.moment_of_inertia);
         l.kinetic = 0.5 * m * det_sum(&self.vel, |v| v.norm_squared());
         l.rotational = 0.5 * inertia * det_sum(&self.omega, |w| w.norm_squared());
-        l.potential_gravity = if self.effects.gravity { m * GRAVITY_CM_S2 * det_sum(&self.pos, |x| x.y) } else { 0.0 };
+        l.potential_gravity = if self.effects.gravity {
+            m * GRAVITY_CM_S2 * det_sum(&self.pos, |x| x.y)
+        } else {
+            0.0
+        };
     }
 
     /// Power delivered to the grains by moving walls and prescribed grains [erg s⁻¹].
     fn external_power_now(&self) -> f64 {
-        let walls: f64 = self.walls.iter().map(|w| w.force_on_grains.dot(&w.velocity)).sum();
+        let walls: f64 = self
+            .walls
+            .iter()
+            .map(|w| w.force_on_grains.dot(&w.velocity))
+            .sum();
         let grains: f64 = (0..self.len())
             .filter(|&k| self.kinematic[k])
             .map(|k| self.force[k].dot(&self.vel[k]) + self.torque[k].dot(&self.omega[k]))
@@ -602,7 +700,11 @@ impl Simulation {
             .enumerate()
             .for_each(|(c, ((x, v), f))| {
                 for o in 0..x.len() {
-                    let acc = if kin[c * GRAIN_CHUNK + o] { V3::zeros() } else { f[o] * inv_m };
+                    let acc = if kin[c * GRAIN_CHUNK + o] {
+                        V3::zeros()
+                    } else {
+                        f[o] * inv_m
+                    };
                     x[o] += dt * v[o] + 0.5 * dt * dt * acc;
                 }
             });
@@ -611,13 +713,23 @@ impl Simulation {
         }
         let d2 = self.max_displacement2();
         if !d2.is_finite() {
-            let k = self.pos.iter().position(|x| !x.iter().all(|c| c.is_finite())).unwrap_or(0);
+            let k = self
+                .pos
+                .iter()
+                .position(|x| !x.iter().all(|c| c.is_finite()))
+                .unwrap_or(0);
             return Err(RunError::Unstable {
                 step: self.steps,
-                message: format!("grain {k} has a non-finite position: the run is unstable (reduce Δt)"),
+                message: format!(
+                    "grain {k} has a non-finite position: the run is unstable (reduce Δt)"
+                ),
             });
         }
-        let wall_moved = self.walls.iter().zip(&self.ref_walls).any(|(w, r)| (w.position - r).norm() >= 0.5 * self.skin);
+        let wall_moved = self
+            .walls
+            .iter()
+            .zip(&self.ref_walls)
+            .any(|(w, r)| (w.position - r).norm() >= 0.5 * self.skin);
         if d2 >= 0.25 * self.skin * self.skin || wall_moved {
             self.rebuild();
         }
@@ -641,7 +753,11 @@ impl Simulation {
                 }
             });
         if let Some(f) = self.velocity_damping {
-            let before = if self.effects.ledger { self.kinetic_energy() } else { 0.0 };
+            let before = if self.effects.ledger {
+                self.kinetic_energy()
+            } else {
+                0.0
+            };
             for (k, (v, w)) in self.vel.iter_mut().zip(self.omega.iter_mut()).enumerate() {
                 if !self.kinematic[k] {
                     *v *= f;
@@ -669,7 +785,19 @@ impl Simulation {
         self.vel = vel;
         let t = self.last_tally;
         let l = self.ledger;
-        self.book(&Tally { made: 0, broken: 0, wall_made: 0, wall_broken: 0, d_roll: 0.0, d_slide: 0.0, d_twist: 0.0, d_damp: 0.0, d_contact: 0.0, d_wall: 0.0, ..t });
+        self.book(&Tally {
+            made: 0,
+            broken: 0,
+            wall_made: 0,
+            wall_broken: 0,
+            d_roll: 0.0,
+            d_slide: 0.0,
+            d_twist: 0.0,
+            d_damp: 0.0,
+            d_contact: 0.0,
+            d_wall: 0.0,
+            ..t
+        });
         self.ledger.contacts_made = l.contacts_made;
         self.ledger.contacts_broken = l.contacts_broken;
     }
@@ -689,6 +817,10 @@ impl Simulation {
     pub fn angular_momentum(&self) -> V3 {
         let m = self.material.mass;
         let i = self.material.moment_of_inertia;
-        self.pos.iter().zip(&self.vel).zip(&self.omega).fold(V3::zeros(), |a, ((x, v), w)| a + m * x.cross(v) + i * w)
+        self.pos
+            .iter()
+            .zip(&self.vel)
+            .zip(&self.omega)
+            .fold(V3::zeros(), |a, ((x, v), w)| a + m * x.cross(v) + i * w)
     }
 }

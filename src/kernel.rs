@@ -17,7 +17,9 @@ type V3 = Vector3<f64>;
 /// Calls `V::visit` with the const parameters of the effect set.
 pub trait KernelVisitor {
     type Out;
-    fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(self) -> Self::Out;
+    fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(
+        self,
+    ) -> Self::Out;
 }
 
 pub fn dispatch<V: KernelVisitor>(fx: &Effects, v: V) -> V::Out {
@@ -95,7 +97,11 @@ impl Ctx<'_> {
             GlueReference::Midpoint => 0.5 * (xi + xj),
             GlueReference::HigherIndex => *xj,
         };
-        let d = self.glue_planes.iter().map(|(p, n)| (x - p).dot(n)).fold(f64::INFINITY, f64::min);
+        let d = self
+            .glue_planes
+            .iter()
+            .map(|(p, n)| (x - p).dot(n))
+            .fold(f64::INFINITY, f64::min);
         g.kappa(d, self.radius)
     }
 }
@@ -164,7 +170,11 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 ch.twist[k] = 0.0;
             }
             if D {
-                ch.stored[k] = if c.damp_start_zero { 0.0 } else { 2.0 * c.radius - dist };
+                ch.stored[k] = if c.damp_start_zero {
+                    0.0
+                } else {
+                    2.0 * c.radius - dist
+                };
                 if L {
                     ch.damp_force[k] = 0.0;
                 }
@@ -175,7 +185,8 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             t.broken += 1;
             if L {
                 let n = dv / d2.sqrt();
-                let mut u = c.kappa(&xi, &xj) * c.normal_modifier * jkr::potential(&c.pair, c.pair.a_c);
+                let mut u =
+                    c.kappa(&xi, &xj) * c.normal_modifier * jkr::potential(&c.pair, c.pair.a_c);
                 if ptrs {
                     let [n1, n2] = ch.ptr[k];
                     u += spring_energy::<R, S>(c, &n1, &n2, &n);
@@ -234,23 +245,26 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             let (mut z, mut dn_n) = (V3::zeros(), 0.0);
             if S > 0 {
                 let slip;
-                (z, dn_n, slip) = sliding::limited_zeta(S == 2, &mut n1, &mut n2, &n, c.radius, c.xi_slide);
+                (z, dn_n, slip) =
+                    sliding::limited_zeta(S == 2, &mut n1, &mut n2, &n, c.radius, c.xi_slide);
                 if L {
                     t.d_slide += c.k_slide * c.xi_slide * slip;
                 }
             }
-            if R == 2 {
-                if let Some(slip) = rolling::limit_pair(&mut n1, &mut n2, c.pair.reduced_radius, c.xi_roll) {
-                    if L {
-                        t.d_roll += c.k_roll * c.xi_roll * slip;
-                    }
-                    if S > 0 {
-                        (z, dn_n) = sliding::zeta(&n1, &n2, &n);
-                    }
+            if R == 2
+                && let Some(slip) =
+                    rolling::limit_pair(&mut n1, &mut n2, c.pair.reduced_radius, c.xi_roll)
+            {
+                if L {
+                    t.d_roll += c.k_roll * c.xi_roll * slip;
+                }
+                if S > 0 {
+                    (z, dn_n) = sliding::zeta(&n1, &n2, &n);
                 }
             }
             if S > 0 {
-                let (fs, tsi, tsj) = sliding::force_torque_from(c.k_slide, c.radius, &n1, &n2, &z, dn_n, dist);
+                let (fs, tsi, tsj) =
+                    sliding::force_torque_from(c.k_slide, c.radius, &n1, &n2, &z, dn_n, dist);
                 f += fs;
                 ti += tsi;
                 tj += tsj;
@@ -381,7 +395,8 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             if L {
                 let mut u = wall.compression * c.normal_modifier * jkr::potential(w_jkr, w_jkr.a_c);
                 if R > 0 {
-                    u += rolling::potential(wall.rolling * c.k_roll_wall, c.radius, &ch.ptr[k], &nw);
+                    u +=
+                        rolling::potential(wall.rolling * c.k_roll_wall, c.radius, &ch.ptr[k], &nw);
                 }
                 if S > 0 {
                     let s = x - (ch.anchor[k] + wall.position) + c.radius * ch.ptr[k];
@@ -441,16 +456,15 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 let s = x - (anchor + wall.position) + c.radius * n1;
                 s - s.dot(&nw) * nw
             };
-            if R == 2 {
-                if let Some((dn1, slip)) = rolling::limit_wall(&mut n1, &nw, c.radius, c.xi_roll) {
-                    if S > 0 {
-                        // Shift the anchor so that the sliding displacement is unchanged.
-                        let shift = c.radius * (dn1 - dn1.dot(&nw) * nw);
-                        ch.anchor[k] += shift;
-                    }
-                    if L {
-                        t.d_roll += k_r * c.xi_roll * slip;
-                    }
+            if R == 2
+                && let Some((dn1, slip)) = rolling::limit_wall(&mut n1, &nw, c.radius, c.xi_roll)
+            {
+                if S > 0 {
+                    // Shift the anchor so that the sliding displacement is unchanged.
+                    ch.anchor[k] += c.radius * (dn1 - dn1.dot(&nw) * nw);
+                }
+                if L {
+                    t.d_roll += k_r * c.xi_roll * slip;
                 }
             }
             if R > 0 {
@@ -488,7 +502,12 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             let mut phi = ch.twist[k];
             if !created {
                 let wp = c.omega[p as usize];
-                phi = twisting::advance(phi, wp.dot(&nw), c.torque[p as usize].dot(&nw) * c.inv_inertia, c.dt);
+                phi = twisting::advance(
+                    phi,
+                    wp.dot(&nw),
+                    c.torque[p as usize].dot(&nw) * c.inv_inertia,
+                    c.dt,
+                );
             }
             if T == 2 {
                 if L {

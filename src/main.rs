@@ -6,7 +6,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "dustcal", version, about = "Calibrate porous-dust SPH strength models from grain (DEM) simulations")]
+#[command(
+    name = "dustcal",
+    version,
+    about = "Calibrate porous-dust SPH strength models from grain (DEM) simulations"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -30,6 +34,20 @@ enum Command {
         scene: PathBuf,
         #[arg(long)]
         out: PathBuf,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Run (or resume) a sweep: DIR/runs/…, DIR/tensile.csv | shear.csv | compression.csv.
+    Sweep {
+        /// The sweep file (TOML), e.g. sweeps/tensile-bam-quick.toml.
+        sweep: PathBuf,
+        /// Output directory (finished runs in it are skipped).
+        #[arg(long)]
+        out: PathBuf,
+        /// Runs in parallel (default: the file's `threads`, 0 = one per core).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bar.
         #[arg(long)]
         quiet: bool,
     },
@@ -75,10 +93,26 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run { scene, out, quiet } => run(&scene, &out, quiet, false),
         Command::Generate { scene, out, quiet } => run(&scene, &out, quiet, true),
+        Command::Sweep {
+            sweep,
+            out,
+            threads,
+            quiet,
+        } => run_sweep(&sweep, &out, threads, quiet),
         Command::Fit(args) => dustcal_calibration::cli::run_fit(&args),
         Command::Table(args) => dustcal_calibration::cli::run_table(&args),
-        Command::Sph(SphCommand { sub: Some(SphSub::Compare(args)), .. }) => dustcal_sph::cli::run_compare(args),
-        Command::Sph(SphCommand { sub: None, scene, out, model, dx, threads }) => dustcal_sph::cli::run_scene(dustcal_sph::cli::SphArgs {
+        Command::Sph(SphCommand {
+            sub: Some(SphSub::Compare(args)),
+            ..
+        }) => dustcal_sph::cli::run_compare(args),
+        Command::Sph(SphCommand {
+            sub: None,
+            scene,
+            out,
+            model,
+            dx,
+            threads,
+        }) => dustcal_sph::cli::run_scene(dustcal_sph::cli::SphArgs {
             scene: scene.expect("clap requires the scene"),
             out: out.expect("clap requires --out"),
             model,
@@ -95,13 +129,58 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(scene: &std::path::Path, out: &std::path::Path, quiet: bool, generate_only: bool) -> anyhow::Result<()> {
+fn run(
+    scene: &std::path::Path,
+    out: &std::path::Path,
+    quiet: bool,
+    generate_only: bool,
+) -> anyhow::Result<()> {
     let mut s = dustcal::scene::Scene::read(scene)?;
     if generate_only {
         s.experiment = dustcal::scene::Experiment::Generate;
         s.validate()?;
     }
     let summary = dustcal::run::run_scene(&s, out, quiet)?;
-    println!("{}", serde_json::to_string_pretty(&serde_json::Value::Object(summary.0))?);
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&serde_json::Value::Object(summary.0))?
+    );
     Ok(())
+}
+
+fn run_sweep(
+    sweep: &std::path::Path,
+    out: &std::path::Path,
+    threads: Option<usize>,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    let file = dustcal::sweep::SweepFile::read(sweep)?;
+    let opts = dustcal::sweep::SweepOptions {
+        threads,
+        quiet,
+        max_new_runs: None,
+    };
+    let r = dustcal::sweep::run_sweep(&file, out, &opts)?;
+    println!(
+        "sweep '{}': {} runs, {} already done, {} ran, {} failed",
+        file.sweep.name,
+        r.total,
+        r.skipped,
+        r.ran,
+        r.failed.len()
+    );
+    for (d, e) in &r.failed {
+        println!("  failed {}: {e}", d.display());
+    }
+    for t in &r.tables {
+        println!("  table {}", t.display());
+    }
+    if r.failed.is_empty() {
+        Ok(())
+    } else {
+        anyhow::bail!(
+            "{} run(s) failed (see their error.txt); rerun the sweep to retry them",
+            r.failed.len()
+        )
+    }
 }

@@ -216,21 +216,66 @@ impl Material {
     /// Validates the parameters and derives every constant.
     pub fn new(params: MaterialParams) -> Result<Self, InputError> {
         let p = &params;
-        check("radius_um", p.radius_um, p.radius_um > 0.0, "give a positive radius in µm, e.g. 0.6")?;
-        check("density_g_cm3", p.density_g_cm3, p.density_g_cm3 > 0.0, "give a positive density in g/cm³, e.g. 2.65")?;
-        check("surface_energy_mj_m2", p.surface_energy_mj_m2, p.surface_energy_mj_m2 > 0.0, "give a positive surface energy in mJ/m², e.g. 20")?;
-        check("young_modulus_gpa", p.young_modulus_gpa, p.young_modulus_gpa > 0.0, "give a positive Young's modulus in GPa, e.g. 54")?;
-        check("poisson_ratio", p.poisson_ratio, p.poisson_ratio > -1.0 && p.poisson_ratio < 0.5, "the Poisson ratio must lie in (-1, 0.5), e.g. 0.17")?;
-        check("crit_rolling_displacement_nm", p.crit_rolling_displacement_nm, p.crit_rolling_displacement_nm > 0.0, "give a positive length in nm, e.g. 2")?;
-        check("t_vis_s", p.t_vis_s, p.t_vis_s >= 0.0, "give a non-negative time in s, e.g. 1.25e-11")?;
-        check("constant_damping_g_s", p.constant_damping_g_s, p.constant_damping_g_s >= 0.0, "give a non-negative coefficient in g/s")?;
+        check(
+            "radius_um",
+            p.radius_um,
+            p.radius_um > 0.0,
+            "give a positive radius in µm, e.g. 0.6",
+        )?;
+        check(
+            "density_g_cm3",
+            p.density_g_cm3,
+            p.density_g_cm3 > 0.0,
+            "give a positive density in g/cm³, e.g. 2.65",
+        )?;
+        check(
+            "surface_energy_mj_m2",
+            p.surface_energy_mj_m2,
+            p.surface_energy_mj_m2 > 0.0,
+            "give a positive surface energy in mJ/m², e.g. 20",
+        )?;
+        check(
+            "young_modulus_gpa",
+            p.young_modulus_gpa,
+            p.young_modulus_gpa > 0.0,
+            "give a positive Young's modulus in GPa, e.g. 54",
+        )?;
+        check(
+            "poisson_ratio",
+            p.poisson_ratio,
+            p.poisson_ratio > -1.0 && p.poisson_ratio < 0.5,
+            "the Poisson ratio must lie in (-1, 0.5), e.g. 0.17",
+        )?;
+        check(
+            "crit_rolling_displacement_nm",
+            p.crit_rolling_displacement_nm,
+            p.crit_rolling_displacement_nm > 0.0,
+            "give a positive length in nm, e.g. 2",
+        )?;
+        check(
+            "t_vis_s",
+            p.t_vis_s,
+            p.t_vis_s >= 0.0,
+            "give a non-negative time in s, e.g. 1.25e-11",
+        )?;
+        check(
+            "constant_damping_g_s",
+            p.constant_damping_g_s,
+            p.constant_damping_g_s >= 0.0,
+            "give a non-negative coefficient in g/s",
+        )?;
         for (f, v) in [
             ("rolling_modifier", p.rolling_modifier),
             ("sliding_modifier", p.sliding_modifier),
             ("twisting_modifier", p.twisting_modifier),
             ("normal_modifier", p.normal_modifier),
         ] {
-            check(f, v, v > 0.0, "modifiers must be positive (1 = the unmodified model)")?;
+            check(
+                f,
+                v,
+                v > 0.0,
+                "modifiers must be positive (1 = the unmodified model)",
+            )?;
         }
         if p.poisson_ratio == 0.0 && p.t_vis_s > 0.0 {
             return Err(InputError::invalid(
@@ -253,9 +298,7 @@ impl Material {
         let wall = JkrConstants::new(gamma, young_reduced, radius);
         let k_roll = p.rolling_modifier * 4.0 * pair.f_c / pair.reduced_radius;
         let k_slide = p.sliding_modifier * 8.0 * shear_modulus_reduced * pair.a0;
-        let k_twist = p.twisting_modifier
-            * 16.0
-            / 3.0
+        let k_twist = p.twisting_modifier * 16.0 / 3.0
             * match p.twisting_stiffness {
                 TwistingStiffness::Updated => 0.5 * shear_modulus,
                 TwistingStiffness::PaperEra => shear_modulus_reduced,
@@ -267,8 +310,13 @@ impl Material {
                 WallRollingStiffness::Original => pair.reduced_radius,
             };
         let k_slide_wall = p.sliding_modifier * 8.0 * wall.a0 * shear_modulus_reduced;
-        let k_twist_wall = p.twisting_modifier * 16.0 / 3.0 * shear_modulus_reduced * wall.a0.powi(3);
-        let visco_constant = if nu == 0.0 { 0.0 } else { 2.0 * p.t_vis_s * young_reduced / (nu * nu) };
+        let k_twist_wall =
+            p.twisting_modifier * 16.0 / 3.0 * shear_modulus_reduced * wall.a0.powi(3);
+        let visco_constant = if nu == 0.0 {
+            0.0
+        } else {
+            2.0 * p.t_vis_s * young_reduced / (nu * nu)
+        };
         Ok(Self {
             radius,
             density,

@@ -22,8 +22,15 @@ pub struct HashGrid {
 impl HashGrid {
     /// An empty grid. `cell_size` must be positive and finite.
     pub fn new(cell_size: f64) -> Self {
-        assert!(cell_size.is_finite() && cell_size > 0.0, "cell size must be positive");
-        Self { cell_size, inv_cell: 1.0 / cell_size, cells: FxHashMap::default() }
+        assert!(
+            cell_size.is_finite() && cell_size > 0.0,
+            "cell size must be positive"
+        );
+        Self {
+            cell_size,
+            inv_cell: 1.0 / cell_size,
+            cells: FxHashMap::default(),
+        }
     }
 
     /// A grid holding all `points` (indices 0..n).
@@ -102,11 +109,17 @@ mod tests {
         let mut pts = Vec::new();
         let mut s = 12345u64;
         let mut rnd = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
         for _ in 0..500 {
-            pts.push(Vector3::new(1e3 + rnd() * 10.0, -5e2 + rnd() * 10.0, rnd() * 10.0));
+            pts.push(Vector3::new(
+                1e3 + rnd() * 10.0,
+                -5e2 + rnd() * 10.0,
+                rnd() * 10.0,
+            ));
         }
         let grid = HashGrid::from_points(1.3, &pts);
         for (i, p) in pts.iter().enumerate().step_by(7) {

@@ -17,7 +17,10 @@ pub struct Series {
 
 impl Series {
     pub fn new(columns: &[&str]) -> Self {
-        Self { columns: columns.iter().map(|s| s.to_string()).collect(), rows: Vec::new() }
+        Self {
+            columns: columns.iter().map(|s| s.to_string()).collect(),
+            rows: Vec::new(),
+        }
     }
 
     pub fn push(&mut self, row: Vec<f64>) {
@@ -43,7 +46,10 @@ impl Series {
     }
 
     pub fn write(&self, path: &Path, comment: &str) -> Result<(), RunError> {
-        write_atomic(path, self.to_csv(comment).as_bytes()).map_err(|e| RunError::Io { path: path.to_path_buf(), source: e })
+        write_atomic(path, self.to_csv(comment).as_bytes()).map_err(|e| RunError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })
     }
 }
 
@@ -61,7 +67,11 @@ impl Summary {
     }
 
     pub fn write(&self, path: &Path) -> Result<(), RunError> {
-        let text = serde_json::to_string_pretty(&Value::Object(self.0.clone())).expect("summary serialises");
-        write_atomic(path, text.as_bytes()).map_err(|e| RunError::Io { path: path.to_path_buf(), source: e })
+        let text = serde_json::to_string_pretty(&Value::Object(self.0.clone()))
+            .expect("summary serialises");
+        write_atomic(path, text.as_bytes()).map_err(|e| RunError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })
     }
 }

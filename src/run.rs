@@ -58,7 +58,7 @@ pub fn build_sample(scene: &Scene, material: &Material, quiet: bool) -> Result<S
 }
 
 /// Common summary keys of every run.
-fn base_summary(scene: &Scene, sim: &Simulation, steps: u64, wall: f64) -> Summary {
+pub fn base_summary(scene: &Scene, sim: &Simulation, steps: u64, wall: f64) -> Summary {
     let mut s = Summary::default();
     s.set("scene", scene.scene.name.clone());
     s.set("seed", scene.scene.seed);
@@ -86,6 +86,9 @@ pub fn run_scene(scene: &Scene, out: &Path, quiet: bool) -> Result<Summary, RunE
         Experiment::PairPulloff { speed_cm_s } => pair_pulloff(scene, &mut sim, *speed_cm_s, quiet)?,
         Experiment::Free { steps, initial_speed_cm_s } => free(scene, &mut sim, *steps, *initial_speed_cm_s, quiet)?,
         Experiment::Generate => (base_summary(scene, &sim, 0, 0.0), Series::new(&[])),
+        Experiment::Tensile(p) => experiment_outcome(crate::experiment::tensile::run(scene, &mut sim, p, quiet)?, out, scene)?,
+        Experiment::Shear(p) => experiment_outcome(crate::experiment::shear::run(scene, &mut sim, p, quiet)?, out, scene)?,
+        Experiment::Compression(p) => experiment_outcome(crate::experiment::compression::run(scene, &mut sim, p, out, quiet)?, out, scene)?,
     };
     let mut summary = summary;
     if matches!(scene.experiment, Experiment::Generate) || scene.output.write_sample {
@@ -99,6 +102,14 @@ pub fn run_scene(scene: &Scene, out: &Path, quiet: bool) -> Result<Summary, RunE
     }
     summary.write(&out.join("summary.json"))?;
     Ok(summary)
+}
+
+/// Writes an experiment's extra tables; hands back its summary and series.
+fn experiment_outcome(o: crate::experiment::Outcome, out: &Path, scene: &Scene) -> Result<(Summary, Series), RunError> {
+    for (name, table, comment) in &o.tables {
+        table.write(&out.join(name), &format!("{comment}\nscene '{}'", scene.scene.name))?;
+    }
+    Ok((o.summary, o.series))
 }
 
 fn pair_pulloff(scene: &Scene, sim: &mut Simulation, speed: f64, quiet: bool) -> Result<(Summary, Series), RunError> {
@@ -119,7 +130,7 @@ fn pair_pulloff(scene: &Scene, sim: &mut Simulation, speed: f64, quiet: bool) ->
         // Force on the moving grain along the pull direction; attraction is negative.
         let f = sim.force[1].x;
         max_attraction = max_attraction.max(-f);
-        if sim.steps % every == 0 {
+        if sim.steps.is_multiple_of(every) {
             series.push(vec![sim.time, stretch / CM_PER_NM, f * N_PER_DYN]);
         }
         if sim.contacts() == 0 {
@@ -163,7 +174,7 @@ fn ledger_columns() -> Vec<&'static str> {
 fn free(scene: &Scene, sim: &mut Simulation, steps: u64, speed: f64, quiet: bool) -> Result<(Summary, Series), RunError> {
     if speed > 0.0 {
         // Isotropic random velocities of magnitude `speed`, net momentum removed.
-        let mut rng = ChaCha8Rng::seed_from_u64(scene.scene.seed ^ 0x5eed_0f_f7ee);
+        let mut rng = ChaCha8Rng::seed_from_u64(scene.scene.seed ^ 0x005e_ed0f_f7ee);
         let mut vel: Vec<V3> = (0..sim.len())
             .map(|_| {
                 let cos_t: f64 = rng.random_range(-1.0..1.0);
@@ -211,7 +222,7 @@ fn free(scene: &Scene, sim: &mut Simulation, steps: u64, speed: f64, quiet: bool
         sim.step()?;
         let err = if sim.effects.ledger { (sim.ledger.total() - e0).abs() / scale } else { f64::NAN };
         worst = worst.max(if err.is_nan() { 0.0 } else { err });
-        if sim.steps % every == 0 {
+        if sim.steps.is_multiple_of(every) {
             if sim.effects.ledger {
                 series.push(row(sim, err));
             }

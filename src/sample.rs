@@ -31,7 +31,14 @@ impl ContactState {
         let d = xi - xj;
         let dist = d.norm();
         let n = d / dist;
-        Self { i, j, n1: -n, n2: n, twist: 0.0, delta_stored: 2.0 * radius - dist }
+        Self {
+            i,
+            j,
+            n1: -n,
+            n2: n,
+            twist: 0.0,
+            delta_stored: 2.0 * radius - dist,
+        }
     }
 }
 
@@ -69,7 +76,11 @@ pub struct Sample {
 
 impl Sample {
     /// A sample at rest with the given centres and no contacts yet.
-    pub fn at_rest(material: MaterialParams, positions: Vec<Vector3<f64>>, provenance: Provenance) -> Self {
+    pub fn at_rest(
+        material: MaterialParams,
+        positions: Vec<Vector3<f64>>,
+        provenance: Provenance,
+    ) -> Self {
         let n = positions.len();
         Self {
             material,
@@ -93,7 +104,11 @@ impl Sample {
 
     /// Mean coordination number n_c = 2 N_contacts / N.
     pub fn coordination_number(&self) -> f64 {
-        if self.is_empty() { 0.0 } else { 2.0 * self.contacts.len() as f64 / self.len() as f64 }
+        if self.is_empty() {
+            0.0
+        } else {
+            2.0 * self.contacts.len() as f64 / self.len() as f64
+        }
     }
 
     /// Rebuilds the contact list geometrically: every pair closer than 2r gets a relaxed
@@ -104,7 +119,13 @@ impl Sample {
         for (i, xi) in self.positions.iter().enumerate() {
             for j in grid.within(&self.positions, xi, 2.0 * radius) {
                 if (j as usize) > i {
-                    contacts.push(ContactState::relaxed(i as u32, j, xi, &self.positions[j as usize], radius));
+                    contacts.push(ContactState::relaxed(
+                        i as u32,
+                        j,
+                        xi,
+                        &self.positions[j as usize],
+                        radius,
+                    ));
                 }
             }
         }

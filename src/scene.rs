@@ -35,7 +35,10 @@ pub struct Integrator {
 
 impl Default for Integrator {
     fn default() -> Self {
-        Self { dt_fraction: DEFAULT_DT_FRACTION, skin_radii: DEFAULT_SKIN_RADII }
+        Self {
+            dt_fraction: DEFAULT_DT_FRACTION,
+            skin_radii: DEFAULT_SKIN_RADII,
+        }
     }
 }
 
@@ -51,7 +54,10 @@ pub struct Output {
 
 impl Default for Output {
     fn default() -> Self {
-        Self { series_every: 1000, write_sample: false }
+        Self {
+            series_every: 1000,
+            write_sample: false,
+        }
     }
 }
 
@@ -74,6 +80,12 @@ pub enum Experiment {
     },
     /// Build the sample and write it (no time stepping).
     Generate,
+    /// Tensile test ([P] §4.1; `docs/experiments.md`).
+    Tensile(crate::experiment::TensileParams),
+    /// Shear test ([P] §5.1; `docs/experiments.md`).
+    Shear(crate::experiment::ShearParams),
+    /// Compression test for Σ(φ) (md-model §7.4; `docs/experiments.md`).
+    Compression(crate::experiment::CompressionParams),
 }
 
 fn default_pull_speed() -> f64 {
@@ -101,13 +113,15 @@ pub struct Scene {
 impl Scene {
     /// Parses and validates a scene from TOML text; `origin` names it in messages.
     pub fn parse(text: &str, origin: &Path) -> Result<Self, InputError> {
-        let scene: Scene = toml::from_str(text).map_err(|e| InputError::file(origin, format!("not a valid scene: {e}")))?;
+        let scene: Scene = toml::from_str(text)
+            .map_err(|e| InputError::file(origin, format!("not a valid scene: {e}")))?;
         scene.validate()?;
         Ok(scene)
     }
 
     pub fn read(path: &Path) -> Result<Self, InputError> {
-        let text = std::fs::read_to_string(path).map_err(|e| InputError::file(path, format!("cannot read the scene: {e}")))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| InputError::file(path, format!("cannot read the scene: {e}")))?;
         Self::parse(&text, path)
     }
 
@@ -115,10 +129,16 @@ impl Scene {
         self.effects.validate()?;
         let i = &self.integrator;
         if !(i.skin_radii.is_finite() && i.skin_radii > 0.0) {
-            return Err(InputError::invalid("integrator.skin_radii", "must be a positive number of radii (default 0.1)"));
+            return Err(InputError::invalid(
+                "integrator.skin_radii",
+                "must be a positive number of radii (default 0.1)",
+            ));
         }
         if self.output.series_every == 0 {
-            return Err(InputError::invalid("output.series_every", "must be at least 1 step"));
+            return Err(InputError::invalid(
+                "output.series_every",
+                "must be at least 1 step",
+            ));
         }
         match &self.experiment {
             Experiment::PairPulloff { speed_cm_s } => {
@@ -129,22 +149,61 @@ impl Scene {
                     ));
                 }
             }
-            Experiment::Free { steps, initial_speed_cm_s } => {
+            Experiment::Free {
+                steps,
+                initial_speed_cm_s,
+            } => {
                 if *steps == 0 {
-                    return Err(InputError::invalid("experiment.steps", "must be at least 1"));
+                    return Err(InputError::invalid(
+                        "experiment.steps",
+                        "must be at least 1",
+                    ));
                 }
                 if !(initial_speed_cm_s.is_finite() && *initial_speed_cm_s >= 0.0) {
-                    return Err(InputError::invalid("experiment.initial_speed_cm_s", "must be a non-negative speed in cm/s"));
+                    return Err(InputError::invalid(
+                        "experiment.initial_speed_cm_s",
+                        "must be a non-negative speed in cm/s",
+                    ));
                 }
                 if self.sample.is_none() {
-                    return Err(InputError::invalid("sample", "a `free` experiment needs a [sample] table (e.g. method = \"bam\")"));
+                    return Err(InputError::invalid(
+                        "sample",
+                        "a `free` experiment needs a [sample] table (e.g. method = \"bam\")",
+                    ));
                 }
             }
             Experiment::Generate => {
                 if self.sample.is_none() {
-                    return Err(InputError::invalid("sample", "a `generate` experiment needs a [sample] table"));
+                    return Err(InputError::invalid(
+                        "sample",
+                        "a `generate` experiment needs a [sample] table",
+                    ));
                 }
             }
+            Experiment::Tensile(p) => {
+                p.validate()?;
+                self.need_sample("tensile")?;
+            }
+            Experiment::Shear(p) => {
+                p.validate()?;
+                self.need_sample("shear")?;
+            }
+            Experiment::Compression(p) => {
+                p.validate()?;
+                self.need_sample("compression")?;
+            }
+        }
+        Ok(())
+    }
+
+    fn need_sample(&self, kind: &str) -> Result<(), InputError> {
+        if self.sample.is_none() {
+            return Err(InputError::invalid(
+                "sample",
+                format!(
+                    "a `{kind}` experiment needs a [sample] table (e.g. method = \"bam\" with slice_um)"
+                ),
+            ));
         }
         Ok(())
     }

@@ -24,7 +24,12 @@ pub struct WallModifiers {
 
 impl Default for WallModifiers {
     fn default() -> Self {
-        Self { compression: 1.0, rolling: 1.0, sliding: 1.0, twisting: 1.0 }
+        Self {
+            compression: 1.0,
+            rolling: 1.0,
+            sliding: 1.0,
+            twisting: 1.0,
+        }
     }
 }
 
@@ -50,9 +55,13 @@ pub struct Wall {
 }
 
 impl Wall {
-    pub fn new(name: &str, position: Vector3<f64>, normal: Vector3<f64>) -> Result<Self, InputError> {
+    pub fn new(
+        name: &str,
+        position: Vector3<f64>,
+        normal: Vector3<f64>,
+    ) -> Result<Self, InputError> {
         let n = normal.norm();
-        if !(n.is_finite() && n > 0.0) || !position.iter().all(|v| v.is_finite()) {
+        if !(n.is_finite() && n > 0.0 && position.iter().all(|v| v.is_finite())) {
             return Err(InputError::invalid(
                 format!("walls.{name}"),
                 "position and normal must be finite and the normal non-zero",

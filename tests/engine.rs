@@ -35,21 +35,34 @@ fn block32(m: &Material) -> Sample {
         }
     }
     let mut s = Sample::at_rest(m.params.clone(), pos, Provenance::default());
-    s.velocities = (0..32).map(|_| V3::new(rnd(), rnd(), rnd()) * 20.0).collect();
-    s.angular_velocities = (0..32).map(|_| V3::new(rnd(), rnd(), rnd()) * 4e5).collect();
+    s.velocities = (0..32)
+        .map(|_| V3::new(rnd(), rnd(), rnd()) * 20.0)
+        .collect();
+    s.angular_velocities = (0..32)
+        .map(|_| V3::new(rnd(), rnd(), rnd()) * 4e5)
+        .collect();
     s.detect_contacts(m.radius);
     s
 }
 
 fn all_effects() -> Effects {
-    Effects { ledger: true, ..Effects::default() }
+    Effects {
+        ledger: true,
+        ..Effects::default()
+    }
 }
 
 #[test]
 fn isolated_cluster_conserves_momentum_and_angular_momentum() {
     let m = Material::silicate();
     let s = block32(&m);
-    let mut sim = Simulation::new(m.clone(), all_effects(), DEFAULT_DT_FRACTION * m.sliding_period, &s).unwrap();
+    let mut sim = Simulation::new(
+        m.clone(),
+        all_effects(),
+        DEFAULT_DT_FRACTION * m.sliding_period,
+        &s,
+    )
+    .unwrap();
     let p0 = sim.momentum();
     let l0 = sim.angular_momentum();
     let pscale = m.mass * 20.0 * 32.0;
@@ -58,7 +71,10 @@ fn isolated_cluster_conserves_momentum_and_angular_momentum() {
         sim.step().unwrap();
         // Newton's third law: the forces on all grains sum to zero.
         let fsum = sim.force.iter().fold(V3::zeros(), |a, f| a + f);
-        assert!(fsum.norm() < 1e-12 * m.pair.f_c * 32.0, "net force {fsum:?}");
+        assert!(
+            fsum.norm() < 1e-12 * m.pair.f_c * 32.0,
+            "net force {fsum:?}"
+        );
     }
     let dp = (sim.momentum() - p0).norm() / pscale;
     let dl = (sim.angular_momentum() - l0).norm() / lscale;
@@ -74,13 +90,23 @@ fn disabled_effect_contributes_exactly_nothing() {
     let m = Material::silicate();
     let s = block32(&m);
     let dt = DEFAULT_DT_FRACTION * m.sliding_period;
-    let off = Effects { twisting: Spring::Off, ..all_effects() };
-    let on = Effects { twisting: Spring::Elastic, ..all_effects() };
+    let off = Effects {
+        twisting: Spring::Off,
+        ..all_effects()
+    };
+    let on = Effects {
+        twisting: Spring::Elastic,
+        ..all_effects()
+    };
     let mut m0 = m.clone();
     m0.k_twist = 0.0;
     let mut a = Simulation::new(m.clone(), off, dt, &s).unwrap();
     let mut b = Simulation::new(m0, on, dt, &s).unwrap();
-    assert_eq!(a.state_sizes()[1], 0, "twisting off still stores a twist per contact");
+    assert_eq!(
+        a.state_sizes()[1],
+        0,
+        "twisting off still stores a twist per contact"
+    );
     assert!(b.state_sizes()[1] > 0);
     for _ in 0..2000 {
         a.step().unwrap();
@@ -109,24 +135,37 @@ fn ledger_error_falls_as_dt_squared() {
             *steps <<= halvings;
         }
         scene.output.series_every = 1 << 30;
-        run_scene(&scene, &dir.join(format!("h{halvings}")), true).unwrap().get_f64("ledger_error_rel").unwrap()
+        run_scene(&scene, &dir.join(format!("h{halvings}")), true)
+            .unwrap()
+            .get_f64("ledger_error_rel")
+            .unwrap()
     };
     let e1 = err(0);
     let e2 = err(1);
     let _ = std::fs::remove_dir_all(&dir);
     assert!(e1 < 1e-2, "ledger error at the default Δt: {e1:e}");
     let order = (e1 / e2).log2();
-    assert!(order > 1.6, "ledger error {e1:e} → {e2:e}: order {order:.2}, expected ≈ 2");
+    assert!(
+        order > 1.6,
+        "ledger error {e1:e} → {e2:e}: order {order:.2}, expected ≈ 2"
+    );
 }
 
 fn run_with_threads(threads: usize, scene: &Scene, out: &Path) -> (String, String) {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
     pool.install(|| run_scene(scene, out, true).unwrap());
-    let mut summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let mut summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     for k in ["wall_seconds", "grain_steps_per_second", "threads"] {
         summary.as_object_mut().unwrap().remove(k);
     }
-    (summary.to_string(), std::fs::read_to_string(out.join("series.csv")).unwrap())
+    (
+        summary.to_string(),
+        std::fs::read_to_string(out.join("series.csv")).unwrap(),
+    )
 }
 
 #[test]
@@ -166,8 +205,12 @@ series_every = 50
 fn golden_forces_and_torques_of_32_grains() {
     let m = Material::silicate();
     let s = block32(&m);
-    let fx = Effects { damping: Damping::Viscoelastic, ..all_effects() };
-    let mut sim = Simulation::new(m.clone(), fx, DEFAULT_DT_FRACTION * m.sliding_period, &s).unwrap();
+    let fx = Effects {
+        damping: Damping::Viscoelastic,
+        ..all_effects()
+    };
+    let mut sim =
+        Simulation::new(m.clone(), fx, DEFAULT_DT_FRACTION * m.sliding_period, &s).unwrap();
     for _ in 0..5 {
         sim.step().unwrap();
     }
@@ -177,15 +220,23 @@ fn golden_forces_and_torques_of_32_grains() {
     if std::env::var_os("DUSTCAL_BLESS").is_some() {
         std::fs::write(&path, serde_json::to_string_pretty(&now).unwrap()).unwrap();
     }
-    let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).expect("golden file missing")).unwrap();
+    let want: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("golden file missing"))
+            .unwrap();
     assert_eq!(want["contacts"], now["contacts"]);
-    for (key, scale) in [("force_dyn", m.pair.f_c), ("torque_dyn_cm", m.pair.f_c * m.radius)] {
+    for (key, scale) in [
+        ("force_dyn", m.pair.f_c),
+        ("torque_dyn_cm", m.pair.f_c * m.radius),
+    ] {
         let a = want[key].as_array().unwrap();
         let b = now[key].as_array().unwrap();
         assert_eq!(a.len(), b.len());
         for (k, (x, y)) in a.iter().zip(b).enumerate() {
             let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
-            assert!((x - y).abs() <= 1e-12 * scale.max(x.abs()), "{key}[{k}]: golden {x:e}, now {y:e}");
+            assert!(
+                (x - y).abs() <= 1e-12 * scale.max(x.abs()),
+                "{key}[{k}]: golden {x:e}, now {y:e}"
+            );
         }
     }
 }

@@ -5,10 +5,18 @@ use dustcal::material::{Material, MaterialParams, TwistingStiffness, WallRolling
 /// Within 0.1 %, or within half a unit of the last digit printed in the table (several
 /// entries are given to three significant digits only).
 fn close(name: &str, got: f64, want: f64) {
-    let digits = format!("{want:e}").split('e').next().unwrap().replace(['.', '-'], "").len() as i32;
+    let digits = format!("{want:e}")
+        .split('e')
+        .next()
+        .unwrap()
+        .replace(['.', '-'], "")
+        .len() as i32;
     let half_unit = 0.5 * 10f64.powi(want.abs().log10().floor() as i32 - digits + 1);
     let tol = (1e-3 * want.abs()).max(half_unit);
-    assert!((got - want).abs() <= tol, "{name}: {got:e} vs {want:e} (±{tol:e})");
+    assert!(
+        (got - want).abs() <= tol,
+        "{name}: {got:e} vs {want:e} (±{tol:e})"
+    );
 }
 
 #[test]
@@ -44,7 +52,11 @@ fn derived_constants_match_the_reference_table() {
     close("k_s,w", m.k_slide_wall, 2.45e6);
     close("k_r,w", m.k_roll_wall, 6.03e3);
     close("xi_s,crit,w", m.xi_slide_crit_wall, 7.07e-8);
-    close("k_t,w", m.k_twist_wall, 8.0 / 5.0 * 6.305e10 * 1.942e-6f64.powi(3) * 16.0 / 3.0 * 5.0 / 8.0);
+    close(
+        "k_t,w",
+        m.k_twist_wall,
+        8.0 / 5.0 * 6.305e10 * 1.942e-6f64.powi(3) * 16.0 / 3.0 * 5.0 / 8.0,
+    );
 }
 
 #[test]
@@ -62,13 +74,55 @@ fn documented_variants_of_k_t_and_k_rw() {
 #[test]
 fn impossible_materials_are_rejected_naming_the_field() {
     for (params, field) in [
-        (MaterialParams { poisson_ratio: 0.5, ..Default::default() }, "material.poisson_ratio"),
-        (MaterialParams { poisson_ratio: -1.0, ..Default::default() }, "material.poisson_ratio"),
-        (MaterialParams { radius_um: 0.0, ..Default::default() }, "material.radius_um"),
-        (MaterialParams { density_g_cm3: f64::NAN, ..Default::default() }, "material.density_g_cm3"),
-        (MaterialParams { young_modulus_gpa: -5.0, ..Default::default() }, "material.young_modulus_gpa"),
-        (MaterialParams { rolling_modifier: 0.0, ..Default::default() }, "material.rolling_modifier"),
-        (MaterialParams { surface_energy_mj_m2: f64::INFINITY, ..Default::default() }, "material.surface_energy_mj_m2"),
+        (
+            MaterialParams {
+                poisson_ratio: 0.5,
+                ..Default::default()
+            },
+            "material.poisson_ratio",
+        ),
+        (
+            MaterialParams {
+                poisson_ratio: -1.0,
+                ..Default::default()
+            },
+            "material.poisson_ratio",
+        ),
+        (
+            MaterialParams {
+                radius_um: 0.0,
+                ..Default::default()
+            },
+            "material.radius_um",
+        ),
+        (
+            MaterialParams {
+                density_g_cm3: f64::NAN,
+                ..Default::default()
+            },
+            "material.density_g_cm3",
+        ),
+        (
+            MaterialParams {
+                young_modulus_gpa: -5.0,
+                ..Default::default()
+            },
+            "material.young_modulus_gpa",
+        ),
+        (
+            MaterialParams {
+                rolling_modifier: 0.0,
+                ..Default::default()
+            },
+            "material.rolling_modifier",
+        ),
+        (
+            MaterialParams {
+                surface_energy_mj_m2: f64::INFINITY,
+                ..Default::default()
+            },
+            "material.surface_energy_mj_m2",
+        ),
     ] {
         let err = Material::new(params).unwrap_err().to_string();
         assert!(err.starts_with(field), "{err}");

@@ -50,11 +50,22 @@ fn pull_off_force_is_three_pi_gamma_r_and_break_at_delta_c() {
     let m = Material::silicate();
     let (f, stretch) = pull_off(Effects::none(), 0.5);
     let fc = 3.0 * PI * m.gamma * m.pair.reduced_radius;
-    assert!((f / fc - 1.0).abs() < 1e-4, "max attraction {f:e} dyn vs F_c {fc:e}");
-    assert!((f * 1e-5 - 5.655e-8).abs() < 0.001e-8, "F_c in N: {}", f * 1e-5);
+    assert!(
+        (f / fc - 1.0).abs() < 1e-4,
+        "max attraction {f:e} dyn vs F_c {fc:e}"
+    );
+    assert!(
+        (f * 1e-5 - 5.655e-8).abs() < 0.001e-8,
+        "F_c in N: {}",
+        f * 1e-5
+    );
     // The break is detected at the first step beyond δ_c: within one step of travel.
     let step = 0.5 * dt(&m);
-    assert!(stretch > m.pair.delta_c && stretch <= m.pair.delta_c + step * 1.0001, "stretch {stretch:e} vs δc {:e}", m.pair.delta_c);
+    assert!(
+        stretch > m.pair.delta_c && stretch <= m.pair.delta_c + step * 1.0001,
+        "stretch {stretch:e} vs δc {:e}",
+        m.pair.delta_c
+    );
 }
 
 #[test]
@@ -62,11 +73,20 @@ fn wall_contact_pulls_off_at_twice_fc() {
     let m = Material::silicate();
     // A grain resting on a floor at the wall equilibrium overlap δ₀,w.
     let y = m.radius - m.wall.delta0;
-    let s = Sample::at_rest(m.params.clone(), vec![V3::new(0.0, y, 0.0)], Provenance::default());
+    let s = Sample::at_rest(
+        m.params.clone(),
+        vec![V3::new(0.0, y, 0.0)],
+        Provenance::default(),
+    );
     let mut sim = Simulation::new(m.clone(), Effects::none(), dt(&m), &s).unwrap();
-    sim.set_walls(vec![Wall::new("floor", V3::zeros(), V3::y()).unwrap()]).unwrap();
+    sim.set_walls(vec![Wall::new("floor", V3::zeros(), V3::y()).unwrap()])
+        .unwrap();
     assert_eq!(sim.wall_contacts(), 1);
-    assert!(sim.force[0].y.abs() < 1e-9 * m.pair.f_c, "equilibrium force {}", sim.force[0].y);
+    assert!(
+        sim.force[0].y.abs() < 1e-9 * m.pair.f_c,
+        "equilibrium force {}",
+        sim.force[0].y
+    );
     sim.prescribe(0, V3::new(0.0, 0.5, 0.0), V3::zeros());
     let mut max_attr = 0.0f64;
     while sim.wall_contacts() > 0 {
@@ -75,7 +95,10 @@ fn wall_contact_pulls_off_at_twice_fc() {
         // the wall feels the opposite of the JKR force (no damping here)
         assert!((sim.walls[0].force.y + sim.force[0].y).abs() <= 1e-12 * m.pair.f_c);
     }
-    assert!((max_attr / (2.0 * m.pair.f_c) - 1.0).abs() < 1e-4, "wall pull-off {max_attr:e} vs 2F_c");
+    assert!(
+        (max_attr / (2.0 * m.pair.f_c) - 1.0).abs() < 1e-4,
+        "wall pull-off {max_attr:e} vs 2F_c"
+    );
 }
 
 /// Energy dissipated by rolling a quarter turn (rolling displacement ξ_r = R(n1+n2)
@@ -84,7 +107,14 @@ fn wall_contact_pulls_off_at_twice_fc() {
 #[test]
 fn rolling_a_quarter_turn_costs_e_roll() {
     let m = Material::silicate();
-    let fx = Effects { rolling: Spring::Inelastic, sliding: Spring::Off, twisting: Spring::Off, damping: Damping::None, ledger: true, ..Effects::none() };
+    let fx = Effects {
+        rolling: Spring::Inelastic,
+        sliding: Spring::Off,
+        twisting: Spring::Off,
+        damping: Damping::None,
+        ledger: true,
+        ..Effects::none()
+    };
     let s = pair_sample(&m, m.equilibrium_distance());
     let mut sim = Simulation::new(m.clone(), fx, dt(&m), &s).unwrap();
     // Centres fixed, grains counter-rotating about z: pure rolling (no sliding),
@@ -102,28 +132,56 @@ fn rolling_a_quarter_turn_costs_e_roll() {
     let e_roll = 6.0 * PI * PI * m.gamma * r_red * m.xi_roll_crit * m.params.rolling_modifier;
     let diss = sim.ledger.dissipated_rolling;
     let expected = m.k_roll * m.xi_roll_crit * (path - m.xi_roll_crit);
-    assert!((diss / expected - 1.0).abs() < 1e-3, "dissipated {diss:e} vs kξ(|D|−ξ) {expected:e}");
-    assert!((diss / e_roll - 1.0).abs() < 1e-2, "dissipated {diss:e} erg vs E_roll {e_roll:e} erg");
+    assert!(
+        (diss / expected - 1.0).abs() < 1e-3,
+        "dissipated {diss:e} vs kξ(|D|−ξ) {expected:e}"
+    );
+    assert!(
+        (diss / e_roll - 1.0).abs() < 1e-2,
+        "dissipated {diss:e} erg vs E_roll {e_roll:e} erg"
+    );
     // The spring stays saturated at k_r ξ_crit: torque k_r R ξ_crit.
     let torque = sim.torque[1].norm();
-    assert!((torque / (m.k_roll * r_red * m.xi_roll_crit) - 1.0).abs() < 1e-3, "torque {torque:e}");
+    assert!(
+        (torque / (m.k_roll * r_red * m.xi_roll_crit) - 1.0).abs() < 1e-3,
+        "torque {torque:e}"
+    );
 }
 
 /// A small imposed rotation gives the linear spring response; beyond the threshold the
 /// response saturates at k ξ_crit and the excess is dissipated as k ξ_crit(|D| − ξ_crit).
+type Response = Box<dyn Fn(&Simulation) -> f64>;
+
 fn spring_response(which: &str) {
     let m = Material::silicate();
-    let mut fx = Effects { rolling: Spring::Off, sliding: Spring::Off, twisting: Spring::Off, damping: Damping::None, ledger: true, ..Effects::none() };
+    let mut fx = Effects {
+        rolling: Spring::Off,
+        sliding: Spring::Off,
+        twisting: Spring::Off,
+        damping: Damping::None,
+        ledger: true,
+        ..Effects::none()
+    };
     // axis of rotation and its sign for the two grains
-    let (axis, sign1, crit, stiff_disp): (V3, f64, f64, Box<dyn Fn(&Simulation) -> f64>) = match which {
+    let (axis, sign1, crit, stiff_disp): (V3, f64, f64, Response) = match which {
         "sliding" => {
             fx.sliding = Spring::Inelastic;
             // co-rotation about z: contact points move in opposite directions → sliding
-            (V3::z(), -1.0, m.xi_slide_crit, Box::new(|s: &Simulation| s.torque[1].norm() / s.material.radius))
+            (
+                V3::z(),
+                -1.0,
+                m.xi_slide_crit,
+                Box::new(|s: &Simulation| s.torque[1].norm() / s.material.radius),
+            )
         }
         "twisting" => {
             fx.twisting = Spring::Inelastic;
-            (V3::x(), 1.0, m.phi_twist_crit, Box::new(|s: &Simulation| s.torque[1].norm()))
+            (
+                V3::x(),
+                1.0,
+                m.phi_twist_crit,
+                Box::new(|s: &Simulation| s.torque[1].norm()),
+            )
         }
         _ => unreachable!(),
     };
@@ -144,7 +202,11 @@ fn spring_response(which: &str) {
     }
     let disp = per_step * n_el as f64;
     let resp = stiff_disp(&sim);
-    assert!((resp / (k * disp) - 1.0).abs() < 2e-3, "{which}: elastic response {resp:e} vs k·D {:e}", k * disp);
+    assert!(
+        (resp / (k * disp) - 1.0).abs() < 2e-3,
+        "{which}: elastic response {resp:e} vs k·D {:e}",
+        k * disp
+    );
     assert!(sim.ledger.dissipated_sliding + sim.ledger.dissipated_twisting == 0.0);
     // past the threshold: saturated, dissipating k ξ_crit (|D| − ξ_crit)
     let n_tot = ((5.0 * crit) / per_step) as u64;
@@ -153,10 +215,17 @@ fn spring_response(which: &str) {
     }
     let disp = per_step * n_tot as f64;
     let resp = stiff_disp(&sim);
-    assert!((resp / (k * crit) - 1.0).abs() < 5e-3, "{which}: saturated response {resp:e} vs k·ξc {:e}", k * crit);
+    assert!(
+        (resp / (k * crit) - 1.0).abs() < 5e-3,
+        "{which}: saturated response {resp:e} vs k·ξc {:e}",
+        k * crit
+    );
     let diss = sim.ledger.dissipated_sliding + sim.ledger.dissipated_twisting;
     let want = k * crit * (disp - crit);
-    assert!((diss / want - 1.0).abs() < 1e-2, "{which}: dissipated {diss:e} vs {want:e}");
+    assert!(
+        (diss / want - 1.0).abs() < 1e-2,
+        "{which}: dissipated {diss:e} vs {want:e}"
+    );
 }
 
 #[test]
@@ -172,9 +241,18 @@ fn twisting_spring_linear_then_saturated_on_both_signs() {
 #[test]
 fn twisting_limit_applies_to_negative_angles_too() {
     let m = Material::silicate();
-    assert_eq!(dustcal::contact::twisting::limit(-1.0, m.phi_twist_crit), -m.phi_twist_crit);
-    assert_eq!(dustcal::contact::twisting::limit(1.0, m.phi_twist_crit), m.phi_twist_crit);
-    assert_eq!(dustcal::contact::twisting::limit(-0.001, m.phi_twist_crit), -0.001);
+    assert_eq!(
+        dustcal::contact::twisting::limit(-1.0, m.phi_twist_crit),
+        -m.phi_twist_crit
+    );
+    assert_eq!(
+        dustcal::contact::twisting::limit(1.0, m.phi_twist_crit),
+        m.phi_twist_crit
+    );
+    assert_eq!(
+        dustcal::contact::twisting::limit(-0.001, m.phi_twist_crit),
+        -0.001
+    );
 }
 
 /// Two grains colliding obliquely well above the sticking speed separate again: the
@@ -183,11 +261,18 @@ fn twisting_limit_applies_to_negative_angles_too() {
 #[test]
 fn fast_oblique_collision_bounces() {
     let m = Material::silicate();
-    let fx = Effects { damping: Damping::None, ledger: true, ..Effects::default() };
+    let fx = Effects {
+        damping: Damping::None,
+        ledger: true,
+        ..Effects::default()
+    };
     let gap = 0.02 * m.radius;
     let mut s = Sample::at_rest(
         m.params.clone(),
-        vec![V3::new(-m.radius - gap, -0.3 * m.radius, 0.0), V3::new(m.radius + gap, 0.3 * m.radius, 0.0)],
+        vec![
+            V3::new(-m.radius - gap, -0.3 * m.radius, 0.0),
+            V3::new(m.radius + gap, 0.3 * m.radius, 0.0),
+        ],
         Provenance::default(),
     );
     let v = 300.0; // cm/s, ≫ v_stick ≈ 7 cm/s
@@ -207,7 +292,10 @@ fn fast_oblique_collision_bounces() {
     assert_eq!(sim.contacts(), 0, "grains stuck together at 3 m/s");
     let e0 = 2.0 * 0.5 * m.mass * v * v;
     let e = sim.kinetic_energy();
-    assert!(e < e0 && e > 0.5 * e0, "kinetic energy after {e:e} vs before {e0:e}");
+    assert!(
+        e < e0 && e > 0.5 * e0,
+        "kinetic energy after {e:e} vs before {e0:e}"
+    );
     let err = (sim.ledger.total() - (e0)).abs() / e0;
     assert!(err < 2e-3, "ledger error {err:e}");
 }
@@ -219,19 +307,31 @@ fn fast_oblique_collision_bounces() {
 #[test]
 fn grazing_wall_contact_gains_no_energy() {
     let m = Material::silicate();
-    let fx = Effects { damping: Damping::None, ledger: true, ..Effects::default() };
-    let mut s = Sample::at_rest(m.params.clone(), vec![V3::new(0.0, 1.05 * m.radius, 0.0)], Provenance::default());
+    let fx = Effects {
+        damping: Damping::None,
+        ledger: true,
+        ..Effects::default()
+    };
+    let mut s = Sample::at_rest(
+        m.params.clone(),
+        vec![V3::new(0.0, 1.05 * m.radius, 0.0)],
+        Provenance::default(),
+    );
     s.velocities = vec![V3::new(200.0, -10.0, 0.0)];
     s.angular_velocities = vec![V3::new(0.0, 0.0, 3e6)];
     let mut sim = Simulation::new(m.clone(), fx, m.sliding_period / 200.0, &s).unwrap();
-    sim.set_walls(vec![Wall::new("floor", V3::zeros(), V3::y()).unwrap()]).unwrap();
+    sim.set_walls(vec![Wall::new("floor", V3::zeros(), V3::y()).unwrap()])
+        .unwrap();
     let e0 = sim.ledger.total();
     let mut touched = false;
     for _ in 0..250_000 {
         sim.step().unwrap();
         touched |= sim.wall_contacts() > 0;
         let e = sim.ledger.mechanical();
-        assert!(e <= e0 * (1.0 + 1e-3), "mechanical energy grew: {e:e} > {e0:e}");
+        assert!(
+            e <= e0 * (1.0 + 1e-3),
+            "mechanical energy grew: {e:e} > {e0:e}"
+        );
     }
     assert!(touched);
     let err = (sim.ledger.total() - e0).abs() / e0;
@@ -241,7 +341,55 @@ fn grazing_wall_contact_gains_no_energy() {
 #[test]
 fn time_step_above_the_stability_limit_is_rejected() {
     let m = Material::silicate();
-    let err = dustcal::engine::time_step(&m, 0.06).unwrap_err().to_string();
-    assert!(err.contains("integrator.dt_fraction") && err.contains("0.05"), "{err}");
+    let err = dustcal::engine::time_step(&m, 0.06)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("integrator.dt_fraction") && err.contains("0.05"),
+        "{err}"
+    );
     assert!(dustcal::engine::time_step(&m, 0.05).is_ok());
+}
+
+/// Near a glue plate the pair's pull-off force is κ F_c with
+/// κ = 1 + (κ_max − 1)(1 − d/8r) at the pair midpoint's distance d from the plate ([P] §4.1).
+#[test]
+fn glued_pair_pulls_off_at_kappa_fc() {
+    use dustcal::effects::Glue;
+    let m = Material::silicate();
+    let glue = Glue::default();
+    for d_radii in [3.0, 6.0, 10.0] {
+        let d = d_radii * m.radius;
+        // pair parallel to the plate (pulled along x) at height d above it
+        let mut s = Sample::at_rest(
+            m.params.clone(),
+            vec![
+                V3::new(0.0, d, 0.0),
+                V3::new(m.equilibrium_distance(), d, 0.0),
+            ],
+            Provenance::default(),
+        );
+        s.detect_contacts(m.radius);
+        let fx = Effects {
+            glue: Some(glue),
+            ..Effects::none()
+        };
+        let mut sim = Simulation::new(m.clone(), fx, dt(&m), &s).unwrap();
+        let mut plate = Wall::new("bottom", V3::zeros(), V3::y()).unwrap();
+        plate.glue = true;
+        sim.set_walls(vec![plate]).unwrap();
+        sim.prescribe(0, V3::zeros(), V3::zeros());
+        sim.prescribe(1, V3::new(0.5, 0.0, 0.0), V3::zeros());
+        let mut max_attr = 0.0f64;
+        while sim.contacts() > 0 {
+            sim.step().unwrap();
+            max_attr = max_attr.max(-sim.force[1].x);
+        }
+        let kappa = 1.0 + (glue.kappa_max - 1.0) * (1.0 - d_radii / glue.distance_radii).max(0.0);
+        assert!(
+            (max_attr / (kappa * m.pair.f_c) - 1.0).abs() < 1e-4,
+            "d = {d_radii} r: {max_attr:e} vs κF_c = {:e}",
+            kappa * m.pair.f_c
+        );
+    }
 }

@@ -78,7 +78,11 @@ pub fn potential(c: &JkrConstants, a: f64) -> f64 {
     let alpha = a / c.a0;
     let a2 = alpha * alpha;
     let s = alpha.sqrt();
-    4.0 * 6f64.cbrt() * c.f_c * c.delta_c * a2 * (0.8 * a2 * alpha - 4.0 / 3.0 * alpha * s + 1.0 / 3.0)
+    4.0 * 6f64.cbrt()
+        * c.f_c
+        * c.delta_c
+        * a2
+        * (0.8 * a2 * alpha - 4.0 / 3.0 * alpha * s + 1.0 / 3.0)
 }
 
 #[cfg(test)]
@@ -142,22 +146,36 @@ mod tests {
         let c = pair();
         let unit = c.energy_unit();
         let u = |d: f64| potential(&c, contact_radius(&c, d)) / unit;
-        assert!((u(c.delta0) + 1.4537).abs() < 1e-4, "U(δ0) = {}", u(c.delta0));
+        assert!(
+            (u(c.delta0) + 1.4537).abs() < 1e-4,
+            "U(δ0) = {}",
+            u(c.delta0)
+        );
         assert!((u(0.0) + 0.8466).abs() < 1e-4, "U(0) = {}", u(0.0));
-        assert!((u(-c.delta_c) - 0.0889).abs() < 1e-4, "U(-δc) = {}", u(-c.delta_c));
+        assert!(
+            (u(-c.delta_c) - 0.0889).abs() < 1e-4,
+            "U(-δc) = {}",
+            u(-c.delta_c)
+        );
         // dU/dδ = F, by central differences
         for d in [-0.9 * c.delta_c, 0.0, c.delta0, 5.0 * c.delta0] {
             let h = 1e-6 * c.delta0;
-            let dudd = (potential(&c, contact_radius(&c, d + h)) - potential(&c, contact_radius(&c, d - h))) / (2.0 * h);
+            let dudd = (potential(&c, contact_radius(&c, d + h))
+                - potential(&c, contact_radius(&c, d - h)))
+                / (2.0 * h);
             let f = force(&c, contact_radius(&c, d));
-            assert!((dudd - f).abs() < 1e-6 * c.f_c, "δ = {d}: dU/dδ = {dudd}, F = {f}");
+            assert!(
+                (dudd - f).abs() < 1e-6 * c.f_c,
+                "δ = {d}: dU/dδ = {dudd}, F = {f}"
+            );
         }
     }
 
     #[test]
     fn break_energy_matches_spec() {
         let c = pair();
-        let e = (potential(&c, contact_radius(&c, -c.delta_c)) - potential(&c, c.a0)) / c.energy_unit();
+        let e =
+            (potential(&c, contact_radius(&c, -c.delta_c)) - potential(&c, c.a0)) / c.energy_unit();
         assert!((e - 1.5426).abs() < 1e-4, "E_break = {e}");
     }
 }

@@ -7,7 +7,12 @@ use nalgebra::{Matrix3, Vector3};
 /// θ = ωΔt + ½ω̇Δt² (second-order Taylor of q̇ = ½(0, ω)⊗q; md-model §3.1), then
 /// renormalises.
 #[inline]
-pub fn rotate(n: &Vector3<f64>, omega: &Vector3<f64>, omega_dot: &Vector3<f64>, dt: f64) -> Vector3<f64> {
+pub fn rotate(
+    n: &Vector3<f64>,
+    omega: &Vector3<f64>,
+    omega_dot: &Vector3<f64>,
+    dt: f64,
+) -> Vector3<f64> {
     let wn = omega.cross(n);
     let m = n + dt * wn + 0.5 * dt * dt * (omega_dot.cross(n) + omega.cross(&wn));
     m / m.norm()
@@ -53,6 +58,9 @@ mod tests {
         let w_dot = Vector3::new(3e14, -1e14, 2e14);
         let a = rotate(&n, &omega, &w_dot, dt);
         let b = apply(&step_rotation(&omega, &w_dot, dt), &n);
-        assert!((a - b).norm() < 1e-15, "matrix and vector forms differ: {a:?} {b:?}");
+        assert!(
+            (a - b).norm() < 1e-15,
+            "matrix and vector forms differ: {a:?} {b:?}"
+        );
     }
 }

@@ -7,7 +7,12 @@ use super::pointers::correction_factor;
 /// The pointer correction c = (1 − ξ_crit/|D|) D for D = lever·(n1 + n_other), or
 /// `None` below the threshold (md-model §3.5 step 2).
 #[inline]
-fn correction(n1: &Vector3<f64>, n_other: &Vector3<f64>, lever: f64, xi_crit: f64) -> Option<(Vector3<f64>, f64)> {
+fn correction(
+    n1: &Vector3<f64>,
+    n_other: &Vector3<f64>,
+    lever: f64,
+    xi_crit: f64,
+) -> Option<(Vector3<f64>, f64)> {
     let d = lever * (n1 + n_other);
     let dn = d.norm();
     (dn > xi_crit).then(|| ((1.0 - xi_crit / dn) * d, dn - xi_crit))
@@ -17,7 +22,12 @@ fn correction(n1: &Vector3<f64>, n_other: &Vector3<f64>, lever: f64, xi_crit: f6
 /// so ξ_r drops by c. Returns the slip |ξ_r| − ξ_crit if it fired (dissipating
 /// k_r ξ_crit × slip).
 #[inline]
-pub fn limit_pair(n1: &mut Vector3<f64>, n2: &mut Vector3<f64>, reduced_radius: f64, xi_crit: f64) -> Option<f64> {
+pub fn limit_pair(
+    n1: &mut Vector3<f64>,
+    n2: &mut Vector3<f64>,
+    reduced_radius: f64,
+    xi_crit: f64,
+) -> Option<f64> {
     let (c, slip) = correction(n1, n2, reduced_radius, xi_crit)?;
     let radius = 2.0 * reduced_radius;
     *n1 -= correction_factor(n1, &c) / radius * c;
@@ -30,7 +40,12 @@ pub fn limit_pair(n1: &mut Vector3<f64>, n2: &mut Vector3<f64>, reduced_radius: 
 /// Inelastic limit of a wall contact: ξ_r = r(n1 + n_w) with the wall pointer n_w
 /// fixed; n1 moves by −α c / r. Returns the change of n1 and the slip, or `None`.
 #[inline]
-pub fn limit_wall(n1: &mut Vector3<f64>, n_wall: &Vector3<f64>, radius: f64, xi_crit: f64) -> Option<(Vector3<f64>, f64)> {
+pub fn limit_wall(
+    n1: &mut Vector3<f64>,
+    n_wall: &Vector3<f64>,
+    radius: f64,
+    xi_crit: f64,
+) -> Option<(Vector3<f64>, f64)> {
     let (c, slip) = correction(n1, n_wall, radius, xi_crit)?;
     let old = *n1;
     *n1 -= correction_factor(n1, &c) / radius * c;

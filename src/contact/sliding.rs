@@ -17,7 +17,13 @@ pub fn zeta(n1: &Vector3<f64>, n2: &Vector3<f64>, nc: &Vector3<f64>) -> (Vector3
 /// displacement returns to the threshold (md-model §3.5 step 1). Returns the slip
 /// |ξ_s| − ξ_crit if it fired (the energy dissipated is k_s ξ_crit × slip).
 #[inline]
-pub fn limit(n1: &mut Vector3<f64>, n2: &mut Vector3<f64>, nc: &Vector3<f64>, radius: f64, xi_crit: f64) -> Option<f64> {
+pub fn limit(
+    n1: &mut Vector3<f64>,
+    n2: &mut Vector3<f64>,
+    nc: &Vector3<f64>,
+    radius: f64,
+    xi_crit: f64,
+) -> Option<f64> {
     let (z, _) = zeta(n1, n2, nc);
     let d = radius * z;
     let dn = d.norm();
@@ -86,6 +92,12 @@ pub fn force_torque(
 
 /// Elastic energy ½ k_s r² |ζ|² [erg].
 #[inline]
-pub fn potential(k_s: f64, radius: f64, n1: &Vector3<f64>, n2: &Vector3<f64>, nc: &Vector3<f64>) -> f64 {
+pub fn potential(
+    k_s: f64,
+    radius: f64,
+    n1: &Vector3<f64>,
+    n2: &Vector3<f64>,
+    nc: &Vector3<f64>,
+) -> f64 {
     0.5 * k_s * radius * radius * zeta(n1, n2, nc).0.norm_squared()
 }

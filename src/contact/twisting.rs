@@ -12,7 +12,11 @@ pub fn advance(phi: f64, rel_spin: f64, rel_spin_rate: f64, dt: f64) -> f64 {
 /// md-model §3.5 step 4). Returns the limited angle.
 #[inline]
 pub fn limit(phi: f64, phi_crit: f64) -> f64 {
-    if phi.abs() > phi_crit { phi_crit.copysign(phi) } else { phi }
+    if phi.abs() > phi_crit {
+        phi_crit.copysign(phi)
+    } else {
+        phi
+    }
 }
 
 /// Energy dissipated by a limit: the work k_t φ_crit (|φ| − φ_crit) of the yield torque

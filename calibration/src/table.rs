@@ -1,0 +1,705 @@
+//! Material tables for the SPH solver: tensile, shear and compressive strength
+//! with 1σ uncertainties on a φ grid, plus provenance. Stored as versioned CSV
+//! (comment header with units and the provenance as one JSON line) or JSON,
+//! always written atomically (temporary file in the same directory, then
+//! rename).
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::data::{CommentFreeCsv, StrengthTable};
+use crate::error::{CalibrationError, CellError, Result};
+use crate::fit::FitResult;
+use crate::interp;
+use crate::laws::PublishedLaw;
+
+/// Current material-table format version.
+pub const FORMAT_VERSION: u32 = 1;
+/// First comment line of a CSV material table (followed by `format_version=N`).
+pub const CSV_MAGIC: &str = "# dustcal material table";
+/// CSV column names, in file order (φ dimensionless, the rest in Pa).
+pub const CSV_COLUMNS: [&str; 7] = [
+    "phi",
+    "tensile_Pa",
+    "tensile_std_Pa",
+    "shear_Pa",
+    "shear_std_Pa",
+    "compressive_Pa",
+    "compressive_std_Pa",
+];
+const PROVENANCE_PREFIX: &str = "# provenance_json: ";
+
+/// Strengths at one filling factor, all in Pa.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Strengths {
+    /// Tensile strength T (Pa).
+    pub tensile_pa: f64,
+    /// Shear strength S (Pa).
+    pub shear_pa: f64,
+    /// Compressive strength Σ (Pa).
+    pub compressive_pa: f64,
+}
+
+/// The three strength quantities of a material table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Quantity {
+    /// Tensile strength.
+    Tensile,
+    /// Shear strength.
+    Shear,
+    /// Compressive strength.
+    Compressive,
+}
+
+impl Quantity {
+    /// All three, in column order.
+    pub const ALL: [Quantity; 3] = [Self::Tensile, Self::Shear, Self::Compressive];
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Tensile => "tensile",
+            Self::Shear => "shear",
+            Self::Compressive => "compressive",
+        }
+    }
+}
+
+/// Summary of a fit, as recorded in provenance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitRecord {
+    /// Model name (`power`, `exp`, `guttler`).
+    pub model: String,
+    /// Parameters by name.
+    pub params: BTreeMap<String, f64>,
+    /// 1σ standard errors by name.
+    pub stderr: BTreeMap<String, f64>,
+    /// Reduced χ².
+    pub chi2_red: f64,
+    /// Points fitted.
+    pub points: usize,
+    /// Fit range, lower bound (inclusive).
+    pub phi_min: f64,
+    /// Fit range, upper bound (exclusive).
+    pub phi_max: f64,
+}
+
+impl From<&FitResult> for FitRecord {
+    fn from(f: &FitResult) -> Self {
+        let by_name = |v: &[f64]| f.names.iter().cloned().zip(v.iter().copied()).collect();
+        Self {
+            model: f.model.name().into(),
+            params: by_name(&f.params),
+            stderr: by_name(&f.stderr),
+            chi2_red: f.chi2_red,
+            points: f.points,
+            phi_min: f.phi_range.phi_min,
+            phi_max: f.phi_range.phi_max,
+        }
+    }
+}
+
+/// Where one column of the table came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ColumnProvenance {
+    /// Which quantity.
+    pub quantity: Quantity,
+    /// `fit`, `raw` (log-linear interpolation of a strength table) or `published`.
+    pub method: String,
+    /// Strength tables used.
+    pub files: Vec<String>,
+    /// Total runs behind those tables (0 for published laws).
+    pub runs: u64,
+    /// The fit, when `method` is `fit`.
+    pub fit: Option<FitRecord>,
+    /// The law, when `method` is `published`.
+    pub law: Option<String>,
+}
+
+/// Provenance of a material table.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Provenance {
+    /// Program and version that wrote the table.
+    pub created_by: String,
+    /// Simulation or sweep profile the inputs came from, if named.
+    pub profile: Option<String>,
+    /// One entry per quantity.
+    pub columns: Vec<ColumnProvenance>,
+    /// Free-form notes (e.g. extrapolation warnings).
+    pub notes: Vec<String>,
+}
+
+/// A material table on a φ grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MaterialTable {
+    /// Format version ([`FORMAT_VERSION`]).
+    pub format_version: u32,
+    /// Filling factors (dimensionless), strictly increasing, in (0, 1).
+    pub phi: Vec<f64>,
+    /// Tensile strength (Pa).
+    pub tensile_pa: Vec<f64>,
+    /// Shear strength (Pa).
+    pub shear_pa: Vec<f64>,
+    /// Compressive strength (Pa).
+    pub compressive_pa: Vec<f64>,
+    /// 1σ uncertainty of the mean tensile strength (Pa; 0 = unknown).
+    pub tensile_std_pa: Vec<f64>,
+    /// 1σ uncertainty of the mean shear strength (Pa; 0 = unknown).
+    pub shear_std_pa: Vec<f64>,
+    /// 1σ uncertainty of the mean compressive strength (Pa; 0 = unknown).
+    pub compressive_std_pa: Vec<f64>,
+    /// Where the numbers came from.
+    pub provenance: Provenance,
+}
+
+/// How one column of a new table is produced.
+#[derive(Debug, Clone, Copy)]
+pub enum ColumnSource<'a> {
+    /// Evaluate a fit (uncertainty by the delta method).
+    Fit(&'a FitResult),
+    /// Log-linear interpolation of a strength table (uncertainty: standard
+    /// error of the mean, linearly interpolated).
+    Raw(&'a StrengthTable),
+    /// A published law (uncertainty 0 = unknown).
+    Published(PublishedLaw),
+}
+
+/// Published law sets for [`MaterialTable::from_published_set`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PublishedSet {
+    /// DEM fits of Seizinger et al. 2013: T = 12.6 φ^1.77 kPa, S = 21.7 φ^2.65 kPa,
+    /// with the Güttler Σ_SPH (the paper fits no Σ of its own).
+    Seizinger2013,
+    /// The SPH model of Geretshauser et al. 2010: Σ_SPH, T_SPH, S_SPH = √(Σ T).
+    Geretshauser2010,
+}
+
+impl PublishedSet {
+    /// Laws for (tensile, shear, compressive).
+    pub fn laws(self) -> [PublishedLaw; 3] {
+        match self {
+            Self::Seizinger2013 => [
+                PublishedLaw::TensileMdAll,
+                PublishedLaw::ShearMd,
+                PublishedLaw::SigmaSph,
+            ],
+            Self::Geretshauser2010 => [
+                PublishedLaw::TensileSph,
+                PublishedLaw::ShearSph,
+                PublishedLaw::SigmaSph,
+            ],
+        }
+    }
+}
+
+fn bad_table(file: &str, message: impl Into<String>) -> CalibrationError {
+    CalibrationError::BadTable {
+        file: file.into(),
+        message: message.into(),
+    }
+}
+
+/// Validate a φ grid: non-empty, finite, strictly increasing, inside (0, 1).
+pub fn check_grid(phi: &[f64]) -> Result<()> {
+    if phi.is_empty() {
+        return Err(CalibrationError::InvalidArgument("empty phi grid".into()));
+    }
+    for (i, &p) in phi.iter().enumerate() {
+        if !(p > 0.0 && p < 1.0) {
+            return Err(CalibrationError::InvalidArgument(format!(
+                "phi grid entry {i} = {p} is outside 0 < phi < 1"
+            )));
+        }
+        if i > 0 && p <= phi[i - 1] {
+            return Err(CalibrationError::InvalidArgument(format!(
+                "phi grid is not strictly increasing at entry {i} ({} then {p})",
+                phi[i - 1]
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Parse a φ grid: `start:stop:step` (stop included when it falls on the
+/// grid, within 1e-9 of a step) or a comma-separated list.
+pub fn parse_phi_grid(spec: &str) -> Result<Vec<f64>> {
+    let bad = |why: &str| {
+        CalibrationError::InvalidArgument(format!(
+            "phi grid `{spec}`: {why}; write start:stop:step (e.g. 0.12:0.58:0.01) or a list (0.1,0.2,0.3)"
+        ))
+    };
+    let num = |s: &str| s.trim().parse::<f64>().map_err(|_| bad("not a number"));
+    let grid = if spec.contains(':') {
+        let parts: Vec<&str> = spec.split(':').collect();
+        let [a, b, h] = parts[..] else {
+            return Err(bad("need three fields"));
+        };
+        let (a, b, h) = (num(a)?, num(b)?, num(h)?);
+        if h.is_nan() || h <= 0.0 || b.is_nan() || b < a {
+            return Err(bad("need step > 0 and stop >= start"));
+        }
+        let n = ((b - a) / h + 1e-9).floor() as usize;
+        // Round to 12 decimals so that 0.12 + 18·0.01 prints as 0.3, not 0.30000000000000004.
+        (0..=n)
+            .map(|i| ((a + i as f64 * h) * 1e12).round() / 1e12)
+            .collect()
+    } else {
+        spec.split(',').map(num).collect::<Result<Vec<_>>>()?
+    };
+    check_grid(&grid)?;
+    Ok(grid)
+}
+
+/// Write `bytes` to `path` atomically: temporary file in the same directory,
+/// flushed and synced, then renamed over the target.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .ok_or_else(|| {
+            CalibrationError::InvalidArgument(format!("{}: not a file path", path.display()))
+        })?
+        .to_string_lossy();
+    let tmp: PathBuf = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    let result = (|| {
+        let mut f = fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        fs::rename(&tmp, path)
+    })();
+    result.map_err(|e| {
+        let _ = fs::remove_file(&tmp);
+        CalibrationError::io(path, e)
+    })
+}
+
+/// Strength table rows merged per distinct φ, sorted: (φ, mean S, SEM).
+/// Rows at the same φ are combined run-weighted; their SEMs in quadrature.
+fn merged_rows(t: &StrengthTable) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let mut pts: Vec<_> = t.points.iter().collect();
+    pts.sort_by(|a, b| a.phi.total_cmp(&b.phi));
+    let (mut xs, mut ys, mut es) = (Vec::new(), Vec::new(), Vec::new());
+    let mut i = 0;
+    while i < pts.len() {
+        let j = pts[i..].iter().take_while(|p| p.phi == pts[i].phi).count() + i;
+        let group = &pts[i..j];
+        let n: f64 = group.iter().map(|p| f64::from(p.runs)).sum();
+        let mean = group
+            .iter()
+            .map(|p| f64::from(p.runs) * p.strength_pa)
+            .sum::<f64>()
+            / n;
+        // SEM of a run-weighted mean of independent means: √(Σ nᵢ² SEMᵢ²)/Σ nᵢ.
+        let sem = group
+            .iter()
+            .map(|p| (f64::from(p.runs) * p.std_error_pa()).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            / n;
+        xs.push(pts[i].phi);
+        ys.push(mean);
+        es.push(sem);
+        i = j;
+    }
+    (xs, ys, es)
+}
+
+impl MaterialTable {
+    /// Check lengths, grid, and values (strengths finite > 0, std finite ≥ 0).
+    pub fn validate(&self, file: &str) -> Result<()> {
+        if self.format_version != FORMAT_VERSION {
+            return Err(bad_table(
+                file,
+                format!(
+                    "format_version {} is not supported (this dustcal reads {FORMAT_VERSION})",
+                    self.format_version
+                ),
+            ));
+        }
+        let n = self.phi.len();
+        let cols = self.columns();
+        for (name, col) in CSV_COLUMNS.iter().zip(cols.iter()) {
+            if col.len() != n {
+                return Err(bad_table(
+                    file,
+                    format!("column {name} has {} rows, phi has {n}", col.len()),
+                ));
+            }
+        }
+        check_grid(&self.phi).map_err(|e| bad_table(file, e.to_string()))?;
+        for (c, (name, col)) in CSV_COLUMNS.iter().zip(cols.iter()).enumerate().skip(1) {
+            let is_std = c % 2 == 0;
+            for (row, &v) in col.iter().enumerate() {
+                let ok = v.is_finite() && if is_std { v >= 0.0 } else { v > 0.0 };
+                if !ok {
+                    return Err(bad_table(
+                        file,
+                        format!(
+                            "row {row} (phi = {}), column {name}: {v} is not {}",
+                            self.phi[row],
+                            if is_std {
+                                "a finite value >= 0"
+                            } else {
+                                "a finite strength > 0"
+                            }
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Columns in CSV order.
+    fn columns(&self) -> [&Vec<f64>; 7] {
+        [
+            &self.phi,
+            &self.tensile_pa,
+            &self.tensile_std_pa,
+            &self.shear_pa,
+            &self.shear_std_pa,
+            &self.compressive_pa,
+            &self.compressive_std_pa,
+        ]
+    }
+
+    /// Strengths at `phi` by log-linear interpolation (ln S linear in φ between
+    /// rows, exact at rows), clamped to the first/last row outside the grid.
+    pub fn strengths_at(&self, phi: f64) -> Strengths {
+        Strengths {
+            tensile_pa: interp::log_linear(&self.phi, &self.tensile_pa, phi),
+            shear_pa: interp::log_linear(&self.phi, &self.shear_pa, phi),
+            compressive_pa: interp::log_linear(&self.phi, &self.compressive_pa, phi),
+        }
+    }
+
+    /// 1σ uncertainties at `phi`, linearly interpolated and clamped like [`Self::strengths_at`].
+    pub fn std_at(&self, phi: f64) -> Strengths {
+        Strengths {
+            tensile_pa: interp::linear(&self.phi, &self.tensile_std_pa, phi),
+            shear_pa: interp::linear(&self.phi, &self.shear_std_pa, phi),
+            compressive_pa: interp::linear(&self.phi, &self.compressive_std_pa, phi),
+        }
+    }
+
+    /// Table of the published DEM laws of [P] ([`PublishedSet::Seizinger2013`]).
+    ///
+    /// # Panics
+    /// If `phi_grid` is empty, not strictly increasing, or leaves (0, 1); use
+    /// [`Self::from_published_set`] for a `Result`.
+    pub fn from_published_laws(phi_grid: &[f64]) -> Self {
+        Self::from_published_set(phi_grid, PublishedSet::Seizinger2013)
+            .unwrap_or_else(|e| panic!("from_published_laws: {e}"))
+    }
+
+    /// Table of a published law set.
+    pub fn from_published_set(phi_grid: &[f64], set: PublishedSet) -> Result<Self> {
+        let [t, s, c] = set.laws();
+        Self::build(
+            phi_grid,
+            [
+                ColumnSource::Published(t),
+                ColumnSource::Published(s),
+                ColumnSource::Published(c),
+            ],
+            None,
+        )
+    }
+
+    /// Build a table on `phi_grid` with each column (tensile, shear,
+    /// compressive) from a fit, a raw strength table or a published law.
+    pub fn build(
+        phi_grid: &[f64],
+        sources: [ColumnSource<'_>; 3],
+        profile: Option<String>,
+    ) -> Result<Self> {
+        check_grid(phi_grid)?;
+        let mut provenance = Provenance {
+            created_by: concat!("dustcal-calibration ", env!("CARGO_PKG_VERSION")).into(),
+            profile,
+            ..Default::default()
+        };
+        let mut values: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
+        for (q, src) in Quantity::ALL.into_iter().zip(sources) {
+            let (lo, hi) = (phi_grid[0], phi_grid[phi_grid.len() - 1]);
+            let (v, e, col) = match src {
+                ColumnSource::Fit(f) => {
+                    if lo
+                        < f.phi_range.phi_min.max(
+                            f.residuals
+                                .iter()
+                                .map(|r| r.phi)
+                                .fold(f64::INFINITY, f64::min),
+                        )
+                        || hi > f.residuals.iter().map(|r| r.phi).fold(0.0, f64::max)
+                    {
+                        provenance.notes.push(format!(
+                            "{}: the {} fit is extrapolated outside its data ({} points)",
+                            q.name(),
+                            f.model.name(),
+                            f.points
+                        ));
+                    }
+                    let v: Vec<f64> = phi_grid.iter().map(|&p| f.eval(p)).collect();
+                    let e: Vec<f64> = phi_grid.iter().map(|&p| f.eval_std(p)).collect();
+                    if let Some(i) = v.iter().position(|x| !(x.is_finite() && *x > 0.0)) {
+                        return Err(CalibrationError::InvalidArgument(format!(
+                            "{}: the {} fit gives {} at phi = {}; choose a grid inside the model's domain",
+                            q.name(),
+                            f.model.name(),
+                            v[i],
+                            phi_grid[i]
+                        )));
+                    }
+                    let col = ColumnProvenance {
+                        quantity: q,
+                        method: "fit".into(),
+                        files: vec![f.source.clone()],
+                        runs: f.runs,
+                        fit: Some(f.into()),
+                        law: None,
+                    };
+                    (v, e, col)
+                }
+                ColumnSource::Raw(t) => {
+                    t.require_positive("log-linear interpolation")?;
+                    let (xs, ys, es) = merged_rows(t);
+                    if xs.is_empty() {
+                        return Err(CalibrationError::InvalidArgument(format!(
+                            "{}: strength table {} has no rows",
+                            q.name(),
+                            t.source
+                        )));
+                    }
+                    if lo < xs[0] || hi > xs[xs.len() - 1] {
+                        provenance.notes.push(format!(
+                            "{}: grid {lo}..{hi} exceeds the data {}..{}; values are held constant outside",
+                            q.name(),
+                            xs[0],
+                            xs[xs.len() - 1]
+                        ));
+                    }
+                    let v = phi_grid
+                        .iter()
+                        .map(|&p| interp::log_linear(&xs, &ys, p))
+                        .collect();
+                    let e = phi_grid
+                        .iter()
+                        .map(|&p| interp::linear(&xs, &es, p))
+                        .collect();
+                    let col = ColumnProvenance {
+                        quantity: q,
+                        method: "raw".into(),
+                        files: vec![t.source.clone()],
+                        runs: t.total_runs(),
+                        fit: None,
+                        law: None,
+                    };
+                    (v, e, col)
+                }
+                ColumnSource::Published(law) => {
+                    let r = law.valid_range();
+                    if lo < r.phi_min || hi > r.phi_max {
+                        provenance.notes.push(format!(
+                            "{}: grid {lo}..{hi} exceeds the valid range {}..{} of {}",
+                            q.name(),
+                            r.phi_min,
+                            r.phi_max,
+                            law.name()
+                        ));
+                    }
+                    let v = phi_grid.iter().map(|&p| law.eval_pa(p)).collect();
+                    let col = ColumnProvenance {
+                        quantity: q,
+                        method: "published".into(),
+                        files: vec![],
+                        runs: 0,
+                        fit: None,
+                        law: Some(law.name().into()),
+                    };
+                    (v, vec![0.0; phi_grid.len()], col)
+                }
+            };
+            provenance.columns.push(col);
+            values.push((v, e));
+        }
+        let mut it = values.into_iter();
+        let (tensile_pa, tensile_std_pa) = it.next().expect("3 columns");
+        let (shear_pa, shear_std_pa) = it.next().expect("3 columns");
+        let (compressive_pa, compressive_std_pa) = it.next().expect("3 columns");
+        let table = Self {
+            format_version: FORMAT_VERSION,
+            phi: phi_grid.to_vec(),
+            tensile_pa,
+            shear_pa,
+            compressive_pa,
+            tensile_std_pa,
+            shear_std_pa,
+            compressive_std_pa,
+            provenance,
+        };
+        table.validate("<new table>")?;
+        Ok(table)
+    }
+
+    /// Read a material table; CSV or JSON chosen by the extension (`.csv`, `.json`).
+    pub fn read(path: &Path) -> Result<Self> {
+        let file = path.display().to_string();
+        let ext = extension(path)?;
+        let text = fs::read_to_string(path).map_err(|e| CalibrationError::io(path, e))?;
+        let table = match ext.as_str() {
+            "json" => serde_json::from_str::<Self>(&text).map_err(|e| CalibrationError::Json {
+                file: file.clone(),
+                message: e.to_string(),
+            })?,
+            _ => Self::parse_csv(&text, &file)?,
+        };
+        table.validate(&file)?;
+        Ok(table)
+    }
+
+    /// Parse the CSV form (see [`Self::to_csv_string`]).
+    pub fn parse_csv(text: &str, file: &str) -> Result<Self> {
+        let mut version = None;
+        let mut provenance = None;
+        for line in text.lines().filter(|l| l.trim_start().starts_with('#')) {
+            if let Some(rest) = line.strip_prefix(CSV_MAGIC) {
+                version = rest
+                    .trim()
+                    .strip_prefix("format_version=")
+                    .and_then(|v| v.trim().parse::<u32>().ok());
+            } else if let Some(json) = line.strip_prefix(PROVENANCE_PREFIX) {
+                provenance = Some(serde_json::from_str::<Provenance>(json).map_err(|e| {
+                    CalibrationError::Json {
+                        file: file.into(),
+                        message: format!("provenance line: {e}"),
+                    }
+                })?);
+            }
+        }
+        let format_version = version.ok_or_else(|| {
+            bad_table(file, format!("first comment line `{CSV_MAGIC} format_version=N` is missing; is this a material table?"))
+        })?;
+        let csv_text = CommentFreeCsv::new(text);
+        let mut rdr = csv_text.reader();
+        let csv_err = |e: csv::Error| CalibrationError::Csv {
+            file: file.into(),
+            line: e.position().map(|p| csv_text.original_line(p.line())),
+            message: e.to_string(),
+        };
+        let headers = rdr.headers().map_err(csv_err)?.clone();
+        let idx: Vec<usize> = CSV_COLUMNS
+            .iter()
+            .map(|c| {
+                headers.iter().position(|h| h == *c).ok_or_else(|| {
+                    CalibrationError::MissingColumn {
+                        file: file.into(),
+                        column: (*c).into(),
+                        found: headers.iter().collect::<Vec<_>>().join(","),
+                    }
+                })
+            })
+            .collect::<Result<_>>()?;
+        let mut cols: Vec<Vec<f64>> = vec![Vec::new(); CSV_COLUMNS.len()];
+        for rec in rdr.records() {
+            let rec = rec.map_err(csv_err)?;
+            let line = rec
+                .position()
+                .map_or(0, |p| csv_text.original_line(p.line()));
+            for (c, &i) in idx.iter().enumerate() {
+                let cell = rec.get(i).unwrap_or("");
+                let v: f64 = cell.parse().map_err(|_| {
+                    CalibrationError::BadValue(Box::new(CellError {
+                        file: file.into(),
+                        line,
+                        column: CSV_COLUMNS[c].into(),
+                        value: cell.into(),
+                        problem: "not a number".into(),
+                        fix: "material tables hold decimal numbers only".into(),
+                    }))
+                })?;
+                cols[c].push(v);
+            }
+        }
+        let mut it = cols.into_iter();
+        let mut next = || it.next().expect("7 columns");
+        let (phi, t, ts, s, ss, c, cs) = (next(), next(), next(), next(), next(), next(), next());
+        Ok(Self {
+            format_version,
+            phi,
+            tensile_pa: t,
+            tensile_std_pa: ts,
+            shear_pa: s,
+            shear_std_pa: ss,
+            compressive_pa: c,
+            compressive_std_pa: cs,
+            provenance: provenance.unwrap_or_default(),
+        })
+    }
+
+    /// The CSV form: comment header (format version, units, interpolation,
+    /// provenance JSON), then the columns of [`CSV_COLUMNS`]. Numbers use
+    /// Rust's shortest round-trip formatting, so reading back is exact.
+    pub fn to_csv_string(&self) -> Result<String> {
+        let prov = serde_json::to_string(&self.provenance).map_err(|e| CalibrationError::Json {
+            file: "<table>".into(),
+            message: e.to_string(),
+        })?;
+        let mut out = format!(
+            "{CSV_MAGIC} format_version={}\n\
+             # units: phi dimensionless (filling factor); all other columns in Pa\n\
+             # *_std_Pa: 1-sigma uncertainty of the mean strength (0 = unknown)\n\
+             # interpolation: log-linear in strength between rows, clamped at the first/last row\n\
+             {PROVENANCE_PREFIX}{prov}\n{}\n",
+            self.format_version,
+            CSV_COLUMNS.join(",")
+        );
+        for i in 0..self.phi.len() {
+            let row: Vec<String> = self.columns().iter().map(|c| format!("{}", c[i])).collect();
+            out.push_str(&row.join(","));
+            out.push('\n');
+        }
+        Ok(out)
+    }
+
+    /// Write the CSV form atomically.
+    pub fn write_csv(&self, path: &Path) -> Result<()> {
+        write_atomic(path, self.to_csv_string()?.as_bytes())
+    }
+
+    /// Write the JSON form atomically.
+    pub fn write_json(&self, path: &Path) -> Result<()> {
+        let json = serde_json::to_string_pretty(self).map_err(|e| CalibrationError::Json {
+            file: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        write_atomic(path, (json + "\n").as_bytes())
+    }
+
+    /// Write CSV or JSON chosen by the extension of `path`.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        match extension(path)?.as_str() {
+            "json" => self.write_json(path),
+            _ => self.write_csv(path),
+        }
+    }
+}
+
+/// Lower-case extension, `csv` or `json`; an error otherwise.
+fn extension(path: &Path) -> Result<String> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        "csv" | "json" => Ok(ext),
+        _ => Err(CalibrationError::InvalidArgument(format!(
+            "{}: material tables end in .csv or .json",
+            path.display()
+        ))),
+    }
+}

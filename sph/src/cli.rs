@@ -1,0 +1,204 @@
+//! Command-line entry points, wired by the `dustcal` binary as
+//! `dustcal sph SCENE.toml --out DIR` and `dustcal sph compare SCENE.toml --models A,B --out DIR`.
+
+use crate::material::ShearModel;
+use crate::output::write_atomic;
+use crate::scene::Scene;
+use crate::scenes::{RunResult, run};
+use anyhow::{Context, bail};
+use serde_json::{Map, Value};
+use std::path::{Path, PathBuf};
+
+/// `dustcal sph SCENE.toml --out DIR`: run one SPH scene.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SphArgs {
+    /// Scene file (TOML), e.g. sph/scenes/unconfined-compression.toml.
+    pub scene: PathBuf,
+    /// Output directory (summary.json, series.csv, snapshots).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Override the scene's shear model (A, B, C or D).
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Override numerics.dx_m (particle spacing, m).
+    #[arg(long)]
+    pub dx: Option<f64>,
+    /// Worker threads (default: rayon's choice; results are identical for any count).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// `dustcal sph compare SCENE.toml --models A,B,C,D --out DIR`: run a scene under several
+/// shear models and put the observables side by side.
+#[derive(clap::Args, Debug, Clone)]
+pub struct CompareArgs {
+    /// Scene file (TOML).
+    pub scene: PathBuf,
+    /// Shear models to compare, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "A,B,C,D")]
+    pub models: Vec<String>,
+    /// Output directory (comparison.csv, comparison.json, one sub-directory per model).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Override numerics.dx_m (particle spacing, m).
+    #[arg(long)]
+    pub dx: Option<f64>,
+    /// Worker threads.
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+fn load(path: &Path, model: Option<&str>, dx: Option<f64>) -> anyhow::Result<Scene> {
+    let mut sc = Scene::read(path)?;
+    if let Some(m) = model {
+        if ShearModel::parse(m).is_none() {
+            bail!("--model {m}: unknown shear model; use A, B, C or D");
+        }
+        sc.shear_model = m.to_string();
+    }
+    if let Some(dx) = dx {
+        sc.numerics.dx_m = dx;
+    }
+    sc.validate()?;
+    Ok(sc)
+}
+
+fn with_threads<T: Send>(
+    threads: Option<usize>,
+    f: impl FnOnce() -> anyhow::Result<T> + Send,
+) -> anyhow::Result<T> {
+    match threads {
+        None => f(),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .context("--threads: cannot build the thread pool")?
+            .install(f),
+    }
+}
+
+/// Write `summary.json` and `series.csv` of a run into `dir`.
+pub fn write_run(dir: &Path, res: &RunResult) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let json = serde_json::to_string_pretty(&Value::Object(res.summary.clone()))?;
+    write_atomic(&dir.join("summary.json"), json.as_bytes())?;
+    write_atomic(&dir.join("series.csv"), &res.series.to_csv()?)?;
+    Ok(())
+}
+
+/// Run one scene (see [`SphArgs`]).
+pub fn run_scene(args: SphArgs) -> anyhow::Result<()> {
+    let sc = load(&args.scene, args.model.as_deref(), args.dx)?;
+    for w in sc.material(initial_phi(&sc)).map(|(_, w)| w)? {
+        eprintln!("warning: {w}");
+    }
+    let out = args.out.clone();
+    let res = with_threads(args.threads, || Ok(run(&sc, Some(&out))?))
+        .with_context(|| format!("running {}", args.scene.display()))?;
+    write_run(&args.out, &res)?;
+    eprintln!(
+        "{}: wrote {}/summary.json and series.csv",
+        args.scene.display(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn initial_phi(sc: &Scene) -> f64 {
+    use crate::scene::SceneKind::*;
+    match sc.kind {
+        DieCompaction => sc.die.clone().unwrap_or_default().phi0,
+        UnconfinedCompression => sc.unconfined.clone().unwrap_or_default().phi,
+        BrazilianDisk => sc.brazilian.clone().unwrap_or_default().phi,
+        WallImpact => sc.impact.clone().unwrap_or_default().cases[0].phi,
+    }
+}
+
+/// Numeric observables of a summary (booleans as 0/1), metadata left out.
+pub fn observables(summary: &Map<String, Value>) -> Vec<(String, f64)> {
+    const META: [&str; 5] = ["format_version", "dim", "dx_m", "h_over_dx", "k0_Pa"];
+    summary
+        .iter()
+        .filter(|(k, _)| !META.contains(&k.as_str()) && k.as_str() != "gamma_k")
+        .filter_map(|(k, v)| match v {
+            Value::Number(n) => n.as_f64().map(|x| (k.clone(), x)),
+            Value::Bool(b) => Some((k.clone(), if *b { 1.0 } else { 0.0 })),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Compare shear models (see [`CompareArgs`]).
+pub fn run_compare(args: CompareArgs) -> anyhow::Result<()> {
+    if args.models.is_empty() {
+        bail!("--models: give at least one of A,B,C,D");
+    }
+    let mut names = Vec::new();
+    let mut per_model: Vec<Vec<(String, f64)>> = Vec::new();
+    for m in &args.models {
+        let model = ShearModel::parse(m)
+            .with_context(|| format!("--models: \"{m}\" is unknown; use A, B, C or D"))?;
+        let sc = load(&args.scene, Some(model.name()), args.dx)?;
+        let dir = args.out.join(model.name());
+        let res = with_threads(args.threads, || Ok(run(&sc, Some(&dir))?)).with_context(|| {
+            format!(
+                "running {} under model {}",
+                args.scene.display(),
+                model.name()
+            )
+        })?;
+        write_run(&dir, &res)?;
+        eprintln!(
+            "model {}: done in {:.1} s",
+            model.name(),
+            res.summary
+                .get("runtime_s")
+                .and_then(Value::as_f64)
+                .unwrap_or(0.0)
+        );
+        names.push(model.name().to_string());
+        per_model.push(observables(&res.summary));
+    }
+    // Observables in the order of the first model.
+    let keys: Vec<String> = per_model[0].iter().map(|(k, _)| k.clone()).collect();
+    let get = |i: usize, k: &str| per_model[i].iter().find(|(kk, _)| kk == k).map(|(_, v)| *v);
+    let mut header = vec!["observable".to_string()];
+    header.extend(names.iter().cloned());
+    for n in names.iter().skip(1) {
+        header.push(format!("rel_diff_{n}_vs_{}", names[0]));
+    }
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(&header)?;
+    for k in &keys {
+        let mut row = vec![k.clone()];
+        for i in 0..names.len() {
+            row.push(get(i, k).map(|v| format!("{v:.6e}")).unwrap_or_default());
+        }
+        for i in 1..names.len() {
+            let rel = match (get(0, k), get(i, k)) {
+                (Some(a), Some(b)) if a != 0.0 => format!("{:.6e}", (b - a) / a.abs()),
+                _ => String::new(),
+            };
+            row.push(rel);
+        }
+        w.write_record(&row)?;
+    }
+    write_atomic(&args.out.join("comparison.csv"), &w.into_inner()?)?;
+    let mut obj = Map::new();
+    for (i, n) in names.iter().enumerate() {
+        let mut m = Map::new();
+        for (k, v) in &per_model[i] {
+            m.insert(k.clone(), serde_json::json!(v));
+        }
+        obj.insert(n.clone(), Value::Object(m));
+    }
+    write_atomic(
+        &args.out.join("comparison.json"),
+        serde_json::to_string_pretty(&Value::Object(obj))?.as_bytes(),
+    )?;
+    eprintln!(
+        "wrote {}/comparison.csv and comparison.json",
+        args.out.display()
+    );
+    Ok(())
+}

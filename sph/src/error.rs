@@ -1,0 +1,49 @@
+//! Error type of the SPH crate.
+
+use std::path::PathBuf;
+
+/// Errors of scene loading, validation and running.
+#[derive(Debug, thiserror::Error)]
+pub enum SphError {
+    /// A scene key is invalid; the message names the key and the fix.
+    #[error("scene {path}: {key}: {msg}")]
+    Scene {
+        /// Scene file.
+        path: String,
+        /// Offending key (dotted).
+        key: String,
+        /// What is wrong and how to fix it.
+        msg: String,
+    },
+    /// The scene file does not parse.
+    #[error("scene {path}: {msg}")]
+    Parse {
+        /// Scene file.
+        path: String,
+        /// Parser message.
+        msg: String,
+    },
+    /// Time step collapsed.
+    #[error(
+        "time step {dt:e} s below the floor at t = {t:e} s (step {step}): the run is unstable; lower cfl, switch on artificial stress or raise dx"
+    )]
+    TimeStep {
+        /// Proposed dt (s).
+        dt: f64,
+        /// Time (s).
+        t: f64,
+        /// Step number.
+        step: u64,
+    },
+    /// The material check failed.
+    #[error("{0}")]
+    Material(String),
+    /// I/O failure.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+}

@@ -1,0 +1,230 @@
+//! Deterministic cell-list neighbour search with optional periodic axes.
+//!
+//! Every real particle gets its own candidate list, filled in a fixed order (cells in
+//! lexicographic order, particles in index order within a cell), independent of the number
+//! of threads (sph-model §1.10).
+
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+/// Periodic axes of the domain: axis k wraps on [lo_k, lo_k + len_k).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Periodic {
+    /// Whether each axis is periodic.
+    pub on: [bool; 3],
+    /// Lower bound of each periodic axis (m).
+    pub lo: [f64; 3],
+    /// Period of each periodic axis (m).
+    pub len: [f64; 3],
+}
+
+impl Periodic {
+    /// Minimum-image separation vector.
+    #[inline(always)]
+    pub fn min_image(&self, mut d: Vector3<f64>) -> Vector3<f64> {
+        for k in 0..3 {
+            if self.on[k] {
+                d[k] -= self.len[k] * (d[k] / self.len[k]).round();
+            }
+        }
+        d
+    }
+    /// Wrap a position into the periodic box.
+    #[inline]
+    pub fn wrap(&self, x: &mut Vector3<f64>) {
+        for k in 0..3 {
+            if self.on[k] {
+                x[k] = self.lo[k] + (x[k] - self.lo[k]).rem_euclid(self.len[k]);
+            }
+        }
+    }
+    /// True when any axis is periodic.
+    pub fn any(&self) -> bool {
+        self.on.iter().any(|&b| b)
+    }
+}
+
+/// Neighbour candidate lists of the first `n_query` particles among all `n_all`.
+#[derive(Debug, Default, Clone)]
+pub struct NeighborList {
+    /// Candidates per query particle (indices into the full particle set).
+    pub lists: Vec<Vec<u32>>,
+    cell_start: Vec<u32>,
+    cell_items: Vec<u32>,
+}
+
+impl NeighborList {
+    /// Candidates of particle `a`.
+    #[inline]
+    pub fn of(&self, a: usize) -> &[u32] {
+        &self.lists[a]
+    }
+
+    /// Build lists: j is a candidate of i when |x_i − x_j| (minimum image) < `radius`.
+    /// `dim` = 2 ignores the z axis.
+    pub fn build(
+        &mut self,
+        dim: usize,
+        pos: &[Vector3<f64>],
+        n_query: usize,
+        radius: f64,
+        per: &Periodic,
+    ) {
+        let n = pos.len();
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for x in pos {
+            for k in 0..dim {
+                lo[k] = lo[k].min(x[k]);
+                hi[k] = hi[k].max(x[k]);
+            }
+        }
+        let mut nc = [1usize; 3];
+        let mut cell = [radius; 3];
+        for k in 0..dim {
+            if per.on[k] {
+                lo[k] = per.lo[k];
+                hi[k] = per.lo[k] + per.len[k];
+                nc[k] = ((per.len[k] / radius).floor() as usize).max(1);
+                cell[k] = per.len[k] / nc[k] as f64;
+            } else {
+                let ext = (hi[k] - lo[k]).max(0.0);
+                nc[k] = ((ext / radius).floor() as usize + 1).max(1);
+            }
+        }
+        // Keep the grid small when a few particles fly far away.
+        let cap = 8 * n.max(64);
+        while nc[0] * nc[1] * nc[2] > cap {
+            for k in 0..dim {
+                if !per.on[k] && nc[k] > 1 {
+                    nc[k] = nc[k].div_ceil(2);
+                    cell[k] *= 2.0;
+                }
+            }
+            if (0..dim).all(|k| per.on[k] || nc[k] == 1) {
+                break;
+            }
+        }
+        let cell_of = |x: &Vector3<f64>| -> [usize; 3] {
+            let mut c = [0usize; 3];
+            for k in 0..dim {
+                let f = ((x[k] - lo[k]) / cell[k]).floor();
+                c[k] = (f.max(0.0) as usize).min(nc[k] - 1);
+            }
+            c
+        };
+        let flat = |c: [usize; 3]| (c[2] * nc[1] + c[1]) * nc[0] + c[0];
+        let ncells = nc[0] * nc[1] * nc[2];
+        let mut counts = vec![0u32; ncells + 1];
+        let cells: Vec<usize> = pos.iter().map(|x| flat(cell_of(x))).collect();
+        for &c in &cells {
+            counts[c + 1] += 1;
+        }
+        for i in 0..ncells {
+            counts[i + 1] += counts[i];
+        }
+        let mut fill = counts.clone();
+        let mut items = vec![0u32; n];
+        for (i, &c) in cells.iter().enumerate() {
+            items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        self.cell_start = counts;
+        self.cell_items = items;
+        self.lists.resize_with(n_query, Vec::new);
+        self.lists.truncate(n_query);
+        let r2 = radius * radius;
+        let (cs, ci) = (&self.cell_start, &self.cell_items);
+        self.lists.par_iter_mut().enumerate().for_each(|(i, list)| {
+            list.clear();
+            let xi = pos[i];
+            let c = cell_of(&xi);
+            let mut range = [[0isize; 3]; 3];
+            for (k, r) in range.iter_mut().enumerate() {
+                *r = if k < dim { [-1, 0, 1] } else { [0, 0, 0] };
+            }
+            let mut visited: [usize; 27] = [usize::MAX; 27];
+            let mut nv = 0;
+            for dz in range[2] {
+                for dy in range[1] {
+                    for dx in range[0] {
+                        let d = [dx, dy, dz];
+                        let mut cc = [0usize; 3];
+                        let mut ok = true;
+                        for k in 0..3 {
+                            let v = c[k] as isize + d[k];
+                            if v < 0 || v >= nc[k] as isize {
+                                if per.on[k] {
+                                    cc[k] = v.rem_euclid(nc[k] as isize) as usize;
+                                } else {
+                                    ok = false;
+                                }
+                            } else {
+                                cc[k] = v as usize;
+                            }
+                        }
+                        if !ok {
+                            continue;
+                        }
+                        let f = flat(cc);
+                        if visited[..nv].contains(&f) {
+                            continue;
+                        }
+                        visited[nv] = f;
+                        nv += 1;
+                    }
+                }
+            }
+            visited[..nv].sort_unstable();
+            for &f in &visited[..nv] {
+                for &j in &ci[cs[f] as usize..cs[f + 1] as usize] {
+                    if j as usize == i {
+                        continue;
+                    }
+                    let d = per.min_image(xi - pos[j as usize]);
+                    if d.norm_squared() < r2 {
+                        list.push(j);
+                    }
+                }
+            }
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matches_brute_force_with_periodic_axis() {
+        let mut pos = Vec::new();
+        let mut s = 12345u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..400 {
+            pos.push(Vector3::new(rnd(), 2.0 * rnd(), 0.0));
+        }
+        let per = Periodic {
+            on: [true, false, false],
+            lo: [0.0; 3],
+            len: [1.0, 0.0, 0.0],
+        };
+        let mut nl = NeighborList::default();
+        nl.build(2, &pos, 300, 0.15, &per);
+        for i in 0..300 {
+            let mut want: Vec<u32> = (0..400u32)
+                .filter(|&j| {
+                    j as usize != i && per.min_image(pos[i] - pos[j as usize]).norm() < 0.15
+                })
+                .collect();
+            let mut got = nl.of(i).to_vec();
+            got.sort_unstable();
+            want.sort_unstable();
+            assert_eq!(got, want, "particle {i}");
+        }
+    }
+}

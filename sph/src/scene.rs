@@ -1,0 +1,680 @@
+//! Scene files (TOML, `deny_unknown_fields`) and their validation. Errors name the key and
+//! the fix.
+
+use crate::constitutive::ReturnForm;
+use crate::error::SphError;
+use crate::kernel::KernelKind;
+use crate::material::{
+    KMode, Material, ShearModel, SironoParams, StrengthModel, StrengthSource, check_k0_consistency,
+};
+use crate::sim::{Effects, Numerics};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Scene kinds (sph-model §3.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SceneKind {
+    /// S1: die compaction by a piston (uniaxial strain).
+    DieCompaction,
+    /// S2a: unconfined compression between frictionless platens.
+    UnconfinedCompression,
+    /// S2b: Brazilian disk loaded diametrally by flat platens.
+    BrazilianDisk,
+    /// S3: aggregate hitting a rigid wall.
+    WallImpact,
+}
+
+/// What to do when the K0-versus-Σ check fails (sph-model §4.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum CheckMode {
+    /// Stop with an error.
+    Error,
+    /// Print a warning and record it in the summary.
+    #[default]
+    Warn,
+    /// Skip the check.
+    Off,
+}
+
+/// `[material]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MaterialSpec {
+    /// Matrix density ρ_s (kg/m³).
+    pub rho_s_kg_m3: f64,
+    /// K0 (Pa) at φ_ref.
+    #[serde(rename = "k0_Pa")]
+    pub k0_pa: f64,
+    /// Reference filling factor of K0.
+    pub phi_ref: f64,
+    /// Exponent γ_K.
+    pub gamma_k: f64,
+    /// Floor on K (Pa).
+    #[serde(rename = "k_floor_Pa")]
+    pub k_floor_pa: f64,
+    /// Frozen or continuous K.
+    pub k_mode: KMode,
+    /// Cap on Σ (Pa).
+    #[serde(rename = "sigma_cap_Pa")]
+    pub sigma_cap_pa: f64,
+    /// Material table (CSV or JSON from the calibration stage); published laws if absent.
+    pub table: Option<PathBuf>,
+    /// K0-versus-Σ check.
+    pub k0_check: CheckMode,
+    /// Strain within which the elastic line must meet Σ.
+    pub k0_check_strain: f64,
+}
+
+impl Default for MaterialSpec {
+    fn default() -> Self {
+        Self {
+            rho_s_kg_m3: 2000.0,
+            k0_pa: 4.5e3,
+            phi_ref: 0.15,
+            gamma_k: 4.0,
+            k_floor_pa: 2000.0,
+            k_mode: KMode::Continuous,
+            sigma_cap_pa: 1e7,
+            table: None,
+            k0_check: CheckMode::Warn,
+            k0_check_strain: 0.02,
+        }
+    }
+}
+
+/// `[numerics]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NumericsSpec {
+    /// Kernel.
+    pub kernel: KernelKind,
+    /// Particle spacing (m).
+    pub dx_m: f64,
+    /// h/Δx.
+    pub h_over_dx: f64,
+    /// Courant factor.
+    pub cfl: f64,
+    /// AV α.
+    pub av_alpha: f64,
+    /// AV β.
+    pub av_beta: f64,
+    /// Von Mises return form.
+    pub return_form: ReturnForm,
+    /// Kernel correction matrix for ∇v.
+    pub correction: bool,
+    /// Artificial stress ε (0 = off).
+    pub artificial_stress: f64,
+    /// Artificial stress exponent n.
+    pub artificial_stress_n: i32,
+    /// XSPH ε (0 = off).
+    pub xsph: f64,
+    /// Variable smoothing length.
+    pub variable_h: bool,
+    /// Lattice jitter as a fraction of Δx.
+    pub jitter: f64,
+    /// Seed of the jitter.
+    pub seed: u64,
+}
+
+impl Default for NumericsSpec {
+    fn default() -> Self {
+        Self {
+            kernel: KernelKind::CubicSpline,
+            dx_m: 1e-4,
+            h_over_dx: 1.3,
+            cfl: 0.3,
+            av_alpha: 1.0,
+            av_beta: 2.0,
+            return_form: ReturnForm::Sqrt,
+            correction: false,
+            artificial_stress: 0.0,
+            artificial_stress_n: 4,
+            xsph: 0.0,
+            variable_h: false,
+            jitter: 0.0,
+            seed: 1,
+        }
+    }
+}
+
+/// `[output]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputSpec {
+    /// Series row every this many steps.
+    pub series_every: u64,
+    /// VTK snapshot every this many steps (0 = none).
+    pub vtk_every: u64,
+}
+
+impl Default for OutputSpec {
+    fn default() -> Self {
+        Self {
+            series_every: 20,
+            vtk_every: 0,
+        }
+    }
+}
+
+/// `[die]`: S1.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DieSpec {
+    /// Periodic cross-section width (m).
+    pub width_m: f64,
+    /// Column height (m).
+    pub height_m: f64,
+    /// Initial filling factor.
+    pub phi0: f64,
+    /// Piston speed (m/s).
+    pub piston_speed_m_s: f64,
+    /// Mean φ at which loading stops.
+    pub phi_target: f64,
+    /// Unload after loading.
+    pub unload: bool,
+    /// φ at which piston and lateral stresses are reported.
+    pub report_phi: Vec<f64>,
+}
+
+impl Default for DieSpec {
+    fn default() -> Self {
+        Self {
+            width_m: 1e-3,
+            height_m: 4e-3,
+            phi0: 0.15,
+            piston_speed_m_s: 0.05,
+            phi_target: 0.4,
+            unload: true,
+            report_phi: vec![0.2, 0.3, 0.4],
+        }
+    }
+}
+
+/// `[unconfined]`: S2a.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UnconfinedSpec {
+    /// Diameter (3D cylinder) or width (2D block) (m).
+    pub width_m: f64,
+    /// Height (m).
+    pub height_m: f64,
+    /// Filling factor.
+    pub phi: f64,
+    /// Closing speed of the top platen (m/s).
+    pub platen_speed_m_s: f64,
+    /// Axial engineering strain at which the run stops.
+    pub strain_end: f64,
+    /// Plateau is averaged for strains above this.
+    pub plateau_from_strain: f64,
+}
+
+impl Default for UnconfinedSpec {
+    fn default() -> Self {
+        Self {
+            width_m: 2e-3,
+            height_m: 2e-3,
+            phi: 0.35,
+            platen_speed_m_s: 0.01,
+            strain_end: 0.06,
+            plateau_from_strain: 0.04,
+        }
+    }
+}
+
+/// `[brazilian]`: S2b (2D plane strain).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BrazilianSpec {
+    /// Disk diameter (m).
+    pub diameter_m: f64,
+    /// Filling factor.
+    pub phi: f64,
+    /// Closing speed of the top platen (m/s).
+    pub platen_speed_m_s: f64,
+    /// Platen displacement at which the run stops (fraction of D).
+    pub displacement_end: f64,
+}
+
+impl Default for BrazilianSpec {
+    fn default() -> Self {
+        Self {
+            diameter_m: 4e-3,
+            phi: 0.35,
+            platen_speed_m_s: 0.02,
+            displacement_end: 0.03,
+        }
+    }
+}
+
+/// One impact case.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImpactCase {
+    /// Filling factor.
+    pub phi: f64,
+    /// Impact speed (m/s).
+    pub speed_m_s: f64,
+}
+
+/// `[impact]`: S3.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImpactSpec {
+    /// Sphere (3D) or disk (2D) diameter (m).
+    pub diameter_m: f64,
+    /// Cases run one after the other.
+    pub cases: Vec<ImpactCase>,
+    /// Stop after this many estimated contact times after first contact.
+    pub contact_times: f64,
+}
+
+impl Default for ImpactSpec {
+    fn default() -> Self {
+        Self {
+            diameter_m: 2e-3,
+            cases: vec![
+                ImpactCase {
+                    phi: 0.35,
+                    speed_m_s: 1.0,
+                },
+                ImpactCase {
+                    phi: 0.15,
+                    speed_m_s: 1.0,
+                },
+            ],
+            contact_times: 5.0,
+        }
+    }
+}
+
+/// A scene file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// File format version (1).
+    pub format_version: u32,
+    /// Scene kind.
+    pub kind: SceneKind,
+    /// Free-form name.
+    #[serde(default)]
+    pub name: String,
+    /// Dimension: 2 (plane strain) or 3.
+    pub dim: usize,
+    /// Shear model A, B, C or D.
+    #[serde(default = "default_model")]
+    pub shear_model: String,
+    /// Material.
+    #[serde(default)]
+    pub material: MaterialSpec,
+    /// Numerics.
+    #[serde(default)]
+    pub numerics: NumericsSpec,
+    /// Output.
+    #[serde(default)]
+    pub output: OutputSpec,
+    /// S1 parameters.
+    pub die: Option<DieSpec>,
+    /// S2a parameters.
+    pub unconfined: Option<UnconfinedSpec>,
+    /// S2b parameters.
+    pub brazilian: Option<BrazilianSpec>,
+    /// S3 parameters.
+    pub impact: Option<ImpactSpec>,
+    /// Where the file was read from (not a key).
+    #[serde(skip)]
+    pub path: String,
+}
+
+fn default_model() -> String {
+    "A".into()
+}
+
+impl Scene {
+    /// Read and validate a scene file.
+    pub fn read(path: &Path) -> Result<Self, SphError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SphError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut s = Self::parse(&text, &path.display().to_string())?;
+        // Relative table paths are relative to the scene file.
+        if let (Some(t), Some(dir)) = (s.material.table.clone(), path.parent())
+            && t.is_relative()
+        {
+            s.material.table = Some(dir.join(t));
+        }
+        Ok(s)
+    }
+
+    /// Parse and validate TOML text.
+    pub fn parse(text: &str, path: &str) -> Result<Self, SphError> {
+        let mut s: Scene = toml::from_str(text).map_err(|e| SphError::Parse {
+            path: path.into(),
+            msg: e.to_string(),
+        })?;
+        s.path = path.into();
+        s.validate()?;
+        Ok(s)
+    }
+
+    fn err(&self, key: &str, msg: impl Into<String>) -> SphError {
+        SphError::Scene {
+            path: self.path.clone(),
+            key: key.into(),
+            msg: msg.into(),
+        }
+    }
+
+    /// The shear model.
+    pub fn model(&self) -> ShearModel {
+        ShearModel::parse(&self.shear_model).unwrap_or(ShearModel::A)
+    }
+
+    /// Check every key; messages name the key and the fix.
+    pub fn validate(&self) -> Result<(), SphError> {
+        if self.format_version != 1 {
+            return Err(self.err(
+                "format_version",
+                "only version 1 is known; set format_version = 1",
+            ));
+        }
+        if self.dim != 2 && self.dim != 3 {
+            return Err(self.err(
+                "dim",
+                format!("{} is not supported; use 2 (plane strain) or 3", self.dim),
+            ));
+        }
+        if ShearModel::parse(&self.shear_model).is_none() {
+            return Err(self.err(
+                "shear_model",
+                format!(
+                    "\"{}\" is unknown; use \"A\", \"B\", \"C\" or \"D\"",
+                    self.shear_model
+                ),
+            ));
+        }
+        let m = &self.material;
+        pos(self, "material.rho_s_kg_m3", m.rho_s_kg_m3)?;
+        pos(self, "material.k0_Pa", m.k0_pa)?;
+        pos(self, "material.phi_ref", m.phi_ref)?;
+        pos(self, "material.sigma_cap_Pa", m.sigma_cap_pa)?;
+        if m.k_floor_pa < 0.0 {
+            return Err(self.err("material.k_floor_Pa", "must be ≥ 0"));
+        }
+        let n = &self.numerics;
+        pos(self, "numerics.dx_m", n.dx_m)?;
+        if !(1.0..=2.5).contains(&n.h_over_dx) {
+            return Err(self.err(
+                "numerics.h_over_dx",
+                format!("{} is outside [1, 2.5]; use 1.2–1.6", n.h_over_dx),
+            ));
+        }
+        if !(n.cfl > 0.0 && n.cfl <= 0.5) {
+            return Err(self.err(
+                "numerics.cfl",
+                format!("{} is outside (0, 0.5]; use 0.3", n.cfl),
+            ));
+        }
+        if n.av_alpha < 0.0 || n.av_beta < 0.0 {
+            return Err(self.err(
+                "numerics.av_alpha",
+                "AV coefficients must be ≥ 0 (use α = 1, β = 2)",
+            ));
+        }
+        if !(0.0..=1.0).contains(&n.artificial_stress) {
+            return Err(self.err(
+                "numerics.artificial_stress",
+                "ε must lie in [0, 1]; 0.3 is standard",
+            ));
+        }
+        if !(0.0..=1.0).contains(&n.xsph) {
+            return Err(self.err("numerics.xsph", "ε must lie in [0, 1]; 0.5 is standard"));
+        }
+        if !(0.0..0.3).contains(&n.jitter) {
+            return Err(self.err("numerics.jitter", "must lie in [0, 0.3) of Δx; use 0.01"));
+        }
+        if self.output.series_every == 0 {
+            return Err(self.err("output.series_every", "must be ≥ 1"));
+        }
+        let sections = [
+            ("die", self.die.is_some(), SceneKind::DieCompaction),
+            (
+                "unconfined",
+                self.unconfined.is_some(),
+                SceneKind::UnconfinedCompression,
+            ),
+            (
+                "brazilian",
+                self.brazilian.is_some(),
+                SceneKind::BrazilianDisk,
+            ),
+            ("impact", self.impact.is_some(), SceneKind::WallImpact),
+        ];
+        for (name, present, kind) in sections {
+            if present && kind != self.kind {
+                return Err(self.err(
+                    name,
+                    format!(
+                        "section [{name}] does not belong to kind = {:?}; remove it",
+                        self.kind
+                    ),
+                ));
+            }
+        }
+        let phi_ok = |key: &str, phi: f64| -> Result<(), SphError> {
+            if !(0.125..0.58).contains(&phi) {
+                return Err(self.err(
+                    key,
+                    format!("φ = {phi} is outside the Sirono range [0.125, 0.58)"),
+                ));
+            }
+            Ok(())
+        };
+        let support = 2.0 * n.h_over_dx * n.dx_m;
+        let across = |key: &str, len: f64, min: f64| -> Result<(), SphError> {
+            if len / n.dx_m < min {
+                return Err(self.err(
+                    key,
+                    format!(
+                        "{len} m is only {:.1} Δx; need ≥ {min}: lower numerics.dx_m",
+                        len / n.dx_m
+                    ),
+                ));
+            }
+            Ok(())
+        };
+        match self.kind {
+            SceneKind::DieCompaction => {
+                let d = self.die.clone().unwrap_or_default();
+                phi_ok("die.phi0", d.phi0)?;
+                if !(d.phi_target > d.phi0 && d.phi_target < 0.58) {
+                    return Err(self.err("die.phi_target", "must lie between die.phi0 and 0.58"));
+                }
+                pos(self, "die.piston_speed_m_s", d.piston_speed_m_s)?;
+                across("die.width_m", d.width_m, 4.0)?;
+                if d.width_m < 2.0 * support * self.numerics.skin_factor() {
+                    return Err(self.err(
+                        "die.width_m",
+                        format!(
+                            "the periodic width must exceed two supports ({:.3e} m)",
+                            2.2 * support
+                        ),
+                    ));
+                }
+                across("die.height_m", d.height_m, 8.0)?;
+            }
+            SceneKind::UnconfinedCompression => {
+                let u = self.unconfined.clone().unwrap_or_default();
+                phi_ok("unconfined.phi", u.phi)?;
+                pos(self, "unconfined.platen_speed_m_s", u.platen_speed_m_s)?;
+                across("unconfined.width_m", u.width_m, 6.0)?;
+                across("unconfined.height_m", u.height_m, 6.0)?;
+                if !(u.strain_end > 0.0 && u.strain_end < 0.5) {
+                    return Err(self.err("unconfined.strain_end", "must lie in (0, 0.5); use 0.06"));
+                }
+                if !(u.plateau_from_strain > 0.0 && u.plateau_from_strain < u.strain_end) {
+                    return Err(self.err(
+                        "unconfined.plateau_from_strain",
+                        "must lie in (0, strain_end)",
+                    ));
+                }
+            }
+            SceneKind::BrazilianDisk => {
+                let b = self.brazilian.clone().unwrap_or_default();
+                if self.dim != 2 {
+                    return Err(self.err(
+                        "dim",
+                        "the Brazilian disk runs in 2D plane strain; set dim = 2",
+                    ));
+                }
+                phi_ok("brazilian.phi", b.phi)?;
+                pos(self, "brazilian.platen_speed_m_s", b.platen_speed_m_s)?;
+                across("brazilian.diameter_m", b.diameter_m, 10.0)?;
+                if !(b.displacement_end > 0.0 && b.displacement_end < 0.3) {
+                    return Err(self.err(
+                        "brazilian.displacement_end",
+                        "must lie in (0, 0.3) of D; use 0.03",
+                    ));
+                }
+            }
+            SceneKind::WallImpact => {
+                let i = self.impact.clone().unwrap_or_default();
+                across("impact.diameter_m", i.diameter_m, 6.0)?;
+                if i.cases.is_empty() {
+                    return Err(self.err("impact.cases", "give at least one {phi, speed_m_s} case"));
+                }
+                for (k, c) in i.cases.iter().enumerate() {
+                    phi_ok(&format!("impact.cases[{k}].phi"), c.phi)?;
+                    pos(self, &format!("impact.cases[{k}].speed_m_s"), c.speed_m_s)?;
+                }
+                pos(self, "impact.contact_times", i.contact_times)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Build the material and run the K0-versus-Σ check at `phi0`; returns warnings.
+    pub fn material(&self, phi0: f64) -> Result<(Material, Vec<String>), SphError> {
+        let m = &self.material;
+        let par = SironoParams {
+            rho_s: m.rho_s_kg_m3,
+            k0_pa: m.k0_pa,
+            phi_ref: m.phi_ref,
+            gamma_k: m.gamma_k,
+            k_floor_pa: m.k_floor_pa,
+            k_mode: m.k_mode,
+        };
+        let source = match &m.table {
+            None => StrengthSource::Published,
+            Some(path) => StrengthSource::Table(Box::new(
+                crate::material::load_table(path).map_err(|e| {
+                    self.err(
+                        "material.table",
+                        format!(
+                            "{e}; give a table written by `dustcal calibrate` or remove the key"
+                        ),
+                    )
+                })?,
+            )),
+        };
+        let strengths = StrengthModel {
+            source,
+            model: self.model(),
+            sigma_cap_pa: m.sigma_cap_pa,
+        };
+        let mut warnings = Vec::new();
+        if m.k0_check != CheckMode::Off {
+            let rep = check_k0_consistency(&par, &strengths, phi0, m.k0_check_strain);
+            if !rep.ok() {
+                let msg = rep.message(&par, phi0);
+                if m.k0_check == CheckMode::Error {
+                    return Err(SphError::Material(msg));
+                }
+                warnings.push(msg);
+            }
+        }
+        Ok((
+            Material::Sirono {
+                par,
+                strengths: Box::new(strengths),
+            },
+            warnings,
+        ))
+    }
+
+    /// Numerics and effects of the run.
+    pub fn numerics(&self) -> (Numerics, Effects) {
+        let n = &self.numerics;
+        let num = Numerics {
+            kernel: n.kernel,
+            av_alpha: n.av_alpha,
+            av_beta: n.av_beta,
+            cfl: n.cfl,
+            return_form: n.return_form,
+            ..Numerics::default()
+        };
+        let fx = Effects {
+            correction: n.correction,
+            artificial_stress: n.artificial_stress,
+            as_n: n.artificial_stress_n,
+            as_dp: n.dx_m,
+            xsph: n.xsph,
+            variable_h: n.variable_h,
+        };
+        (num, fx)
+    }
+}
+
+impl NumericsSpec {
+    fn skin_factor(&self) -> f64 {
+        1.1
+    }
+}
+
+fn pos(s: &Scene, key: &str, v: f64) -> Result<(), SphError> {
+    if !(v > 0.0 && v.is_finite()) {
+        return Err(s.err(key, format!("{v} must be a positive number")));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_key_and_bad_values_are_named() {
+        let e = Scene::parse(
+            "format_version = 1\nkind = \"die-compaction\"\ndim = 2\nbogus = 1\n",
+            "x",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("bogus"), "{e}");
+        let e = Scene::parse(
+            "format_version = 1\nkind = \"die-compaction\"\ndim = 4\n",
+            "x",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("dim"), "{e}");
+        let e = Scene::parse(
+            "format_version = 1\nkind = \"die-compaction\"\ndim = 2\n[unconfined]\nphi = 0.3\n",
+            "x",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("unconfined"), "{e}");
+        let e = Scene::parse(
+            "format_version = 1\nkind = \"wall-impact\"\ndim = 3\n[impact]\ncases = [{phi = 0.7, speed_m_s = 1.0}]\n",
+            "x",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("impact.cases[0].phi"), "{e}");
+        let ok = Scene::parse(
+            "format_version = 1\nkind = \"unconfined-compression\"\ndim = 3\nshear_model = \"b\"\n",
+            "x",
+        )
+        .unwrap();
+        assert_eq!(ok.model(), ShearModel::B);
+    }
+}

@@ -1,0 +1,798 @@
+//! Scene builders and runners (sph-model §3.2): S1 die compaction, S2a unconfined
+//! compression, S2b Brazilian disk, S3 wall impact.
+
+use crate::constitutive::von_mises;
+use crate::diagnostics as dg;
+use crate::error::SphError;
+use crate::material::Material;
+use crate::neighbors::Periodic;
+use crate::output::{Series, write_vtk};
+use crate::scene::{Scene, SceneKind};
+use crate::sim::{Particles, Sim, Wall, WallKind};
+use nalgebra::Vector3;
+use serde_json::{Map, Value, json};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Result of a scene run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// Summary: keys carry their units as suffixes.
+    pub summary: Map<String, Value>,
+    /// Time series.
+    pub series: Series,
+}
+
+/// Largest number of steps of one run (guards against a stalled run).
+const MAX_STEPS: u64 = 5_000_000;
+
+/// Deterministic uniform in [−1, 1) from (seed, i, k) (SplitMix64).
+fn jitter_unit(seed: u64, i: usize, k: usize) -> f64 {
+    let mut z =
+        seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 * 3 + k as u64 + 1));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// Cell-centred square/cubic lattice points in [lo, hi) that satisfy `keep`.
+pub fn lattice(
+    dim: usize,
+    lo: [f64; 3],
+    hi: [f64; 3],
+    dx: f64,
+    keep: impl Fn(&Vector3<f64>) -> bool,
+) -> Vec<Vector3<f64>> {
+    let n: Vec<usize> = (0..3)
+        .map(|k| {
+            if k < dim {
+                ((hi[k] - lo[k]) / dx).round().max(1.0) as usize
+            } else {
+                1
+            }
+        })
+        .collect();
+    let mut out = Vec::new();
+    for iz in 0..n[2] {
+        for iy in 0..n[1] {
+            for ix in 0..n[0] {
+                let mut x = Vector3::new(
+                    lo[0] + (ix as f64 + 0.5) * dx,
+                    lo[1] + (iy as f64 + 0.5) * dx,
+                    0.0,
+                );
+                if dim == 3 {
+                    x[2] = lo[2] + (iz as f64 + 0.5) * dx;
+                }
+                if keep(&x) {
+                    out.push(x);
+                }
+            }
+        }
+    }
+    out
+}
+
+fn build_sim<const D: usize>(
+    sc: &Scene,
+    material: Material,
+    mut pos: Vec<Vector3<f64>>,
+    phi: f64,
+    vel: Vector3<f64>,
+    walls: Vec<Wall>,
+    per: Periodic,
+) -> Sim<D> {
+    let n = &sc.numerics;
+    let dx = n.dx_m;
+    let rho = phi * material.rho_s();
+    let m = rho * dx.powi(D as i32);
+    let h = n.h_over_dx * dx;
+    if n.jitter > 0.0 {
+        for (i, x) in pos.iter_mut().enumerate() {
+            for k in 0..D {
+                x[k] += n.jitter * dx * jitter_unit(n.seed, i, k);
+            }
+        }
+    }
+    let mut p = Particles::default();
+    let hist = material.fresh(rho);
+    for x in pos {
+        p.push(x, vel, m, rho, h, hist);
+    }
+    p.n_free = p.len();
+    let (num, fx) = sc.numerics();
+    Sim::new(p, walls, material, per, num, fx)
+}
+
+fn units(dim: usize) -> (&'static str, &'static str) {
+    // Plane strain: forces per unit depth, energies per unit depth.
+    if dim == 2 {
+        ("N_per_m", "J_per_m")
+    } else {
+        ("N", "J")
+    }
+}
+
+fn common_summary(sc: &Scene, sum: &mut Map<String, Value>, warnings: &[String]) {
+    sum.insert(
+        "format_version".into(),
+        json!(crate::output::FORMAT_VERSION),
+    );
+    sum.insert("scene".into(), json!(sc.kind));
+    sum.insert("name".into(), json!(sc.name));
+    sum.insert("dim".into(), json!(sc.dim));
+    sum.insert("shear_model".into(), json!(sc.model().name()));
+    sum.insert("kernel".into(), json!(sc.numerics.kernel.name()));
+    sum.insert("dx_m".into(), json!(sc.numerics.dx_m));
+    sum.insert("h_over_dx".into(), json!(sc.numerics.h_over_dx));
+    sum.insert("k0_Pa".into(), json!(sc.material.k0_pa));
+    sum.insert("gamma_k".into(), json!(sc.material.gamma_k));
+    sum.insert("k_mode".into(), json!(sc.material.k_mode));
+    sum.insert("wall_kind".into(), json!(WallKind::Mirror));
+    sum.insert(
+        "strength_source".into(),
+        json!(match &sc.material.table {
+            Some(p) => p.display().to_string(),
+            None => "published laws".into(),
+        }),
+    );
+    sum.insert("warnings".into(), json!(warnings));
+}
+
+fn snapshot<const D: usize>(
+    sim: &Sim<D>,
+    out: Option<&Path>,
+    every: u64,
+    tag: &str,
+) -> Result<(), SphError> {
+    if let Some(dir) = out
+        && every > 0
+        && sim.steps.is_multiple_of(every)
+    {
+        let path: PathBuf = dir.join(format!("snap{tag}_{:07}.vtk", sim.steps));
+        write_vtk(&path, &sim.p, sim.material.rho_s(), sim.t)?;
+    }
+    Ok(())
+}
+
+/// Run a validated scene; VTK snapshots go to `out` when the scene asks.
+pub fn run(sc: &Scene, out: Option<&Path>) -> Result<RunResult, SphError> {
+    match (sc.kind, sc.dim) {
+        (SceneKind::DieCompaction, 2) => die::<2>(sc, out),
+        (SceneKind::DieCompaction, _) => die::<3>(sc, out),
+        (SceneKind::UnconfinedCompression, 2) => unconfined::<2>(sc, out),
+        (SceneKind::UnconfinedCompression, _) => unconfined::<3>(sc, out),
+        (SceneKind::BrazilianDisk, _) => brazilian::<2>(sc, out),
+        (SceneKind::WallImpact, 2) => impact::<2>(sc, out),
+        (SceneKind::WallImpact, _) => impact::<3>(sc, out),
+    }
+}
+
+fn plane_walls(bottom: f64, top: f64, v_top: f64) -> Vec<Wall> {
+    vec![
+        Wall {
+            axis: 1,
+            pos: bottom,
+            side: 1.0,
+            vel: 0.0,
+            kind: WallKind::Mirror,
+        },
+        Wall {
+            axis: 1,
+            pos: top,
+            side: -1.0,
+            vel: v_top,
+            kind: WallKind::Mirror,
+        },
+    ]
+}
+
+/// S2a: unconfined compression between frictionless platens.
+fn unconfined<const D: usize>(sc: &Scene, out: Option<&Path>) -> Result<RunResult, SphError> {
+    let start = Instant::now();
+    let u = sc.unconfined.clone().unwrap_or_default();
+    let (mat, warnings) = sc.material(u.phi)?;
+    let r = 0.5 * u.width_m;
+    let pos = lattice(
+        D,
+        [-r, 0.0, -r],
+        [r, u.height_m, r],
+        sc.numerics.dx_m,
+        |x| D == 2 || x[0] * x[0] + x[2] * x[2] < r * r,
+    );
+    let walls = plane_walls(0.0, u.height_m, -u.platen_speed_m_s);
+    let mut sim = build_sim::<D>(
+        sc,
+        mat.clone(),
+        pos,
+        u.phi,
+        Vector3::zeros(),
+        walls,
+        Periodic::default(),
+    );
+    let area0 = if D == 2 {
+        u.width_m
+    } else {
+        std::f64::consts::PI * r * r
+    };
+    let rho_s = mat.rho_s();
+    let phi_init = dg::mean_phi(&sim.p, rho_s);
+    let y_init = mat.eval(u.phi * rho_s, &mat.fresh(u.phi * rho_s)).yield_y;
+    let (fu, eu) = units(D);
+    let mut series = Series::new(&[
+        "t_s",
+        "strain",
+        &format!("axial_force_{fu}"),
+        "nominal_stress_Pa",
+        "platen_true_stress_Pa",
+        "gauge_axial_stress_Pa",
+        "mean_lateral_stress_Pa",
+        "mean_phi",
+        "max_vm_over_Y",
+    ]);
+    let mut plateau = Vec::new();
+    let mut plateau_p = Vec::new();
+    let mut f_acc = 0.0;
+    let mut nacc = 0usize;
+    loop {
+        let info = sim.step()?;
+        f_acc += 0.5 * (info.wall_force[1] - info.wall_force[0]);
+        nacc += 1;
+        let hcur = sim.walls[1].pos - sim.walls[0].pos;
+        let strain = 1.0 - hcur / u.height_m;
+        let done = strain >= u.strain_end || sim.steps >= MAX_STEPS;
+        if sim.steps.is_multiple_of(sc.output.series_every) || done {
+            let f = f_acc / nacc as f64;
+            (f_acc, nacc) = (0.0, 0);
+            let vol = dg::volume(&sim.p);
+            let true_stress = f * hcur / vol;
+            // Gauge section: the middle third of the height, away from the platens.
+            let (y0w, y1w) = (sim.walls[0].pos, sim.walls[1].pos);
+            let ms = dg::mean_stress(&sim.p, |i| {
+                let y = (sim.p.x[i][1] - y0w) / (y1w - y0w);
+                y > 1.0 / 3.0 && y < 2.0 / 3.0
+            });
+            let axial = -ms[(1, 1)];
+            series.push(vec![
+                sim.t,
+                strain,
+                f,
+                f / area0,
+                true_stress,
+                axial,
+                -ms[(0, 0)],
+                dg::mean_phi(&sim.p, rho_s),
+                dg::max_yield_ratio(&sim.p, |_| true),
+            ]);
+            if strain >= u.plateau_from_strain {
+                plateau.push(true_stress);
+                plateau_p.push(axial);
+            }
+        }
+        snapshot(&sim, out, sc.output.vtk_every, "")?;
+        if done {
+            break;
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    // Plateau = volume-mean axial stress of the gauge section (the mirror-wall pair force
+    // under-reads the traction by a few per cent at h = 1.3Δx; reported separately).
+    let plateau_pa = mean(&plateau_p);
+    let phi_end = dg::mean_phi(&sim.p, rho_s);
+    let y_end = match &mat {
+        Material::Sirono { strengths, .. } => strengths.at(phi_end).yield_y,
+        _ => y_init,
+    };
+    // Plane strain raises the uniaxial plateau to 2Y/√3 (σ_zz = σ_yy/2 at plastic flow).
+    let expected = if D == 2 {
+        2.0 / 3f64.sqrt() * y_init
+    } else {
+        y_init
+    };
+    let e = dg::energies(&sim.p);
+    let mut sum = Map::new();
+    common_summary(sc, &mut sum, &warnings);
+    sum.insert("phi_initial".into(), json!(phi_init));
+    sum.insert("phi_final_mean".into(), json!(dg::mean_phi(&sim.p, rho_s)));
+    sum.insert("yield_stress_Pa".into(), json!(y_init));
+    sum.insert("expected_plateau_stress_Pa".into(), json!(expected));
+    sum.insert("plateau_stress_Pa".into(), json!(plateau_pa));
+    sum.insert(
+        "plateau_platen_true_stress_Pa".into(),
+        json!(mean(&plateau)),
+    );
+    sum.insert("yield_stress_at_final_phi_Pa".into(), json!(y_end));
+    sum.insert("plateau_over_expected".into(), json!(plateau_pa / expected));
+    sum.insert("strain_end".into(), json!(u.strain_end));
+    sum.insert(
+        format!("plastic_deviatoric_work_{eu}"),
+        json!(e.plastic_deviatoric),
+    );
+    sum.insert(format!("av_heat_{eu}"), json!(e.av_heat));
+    sum.insert("n_particles".into(), json!(sim.p.n_free));
+    sum.insert("steps".into(), json!(sim.steps));
+    sum.insert("simulated_time_s".into(), json!(sim.t));
+    sum.insert("runtime_s".into(), json!(start.elapsed().as_secs_f64()));
+    Ok(RunResult {
+        summary: sum,
+        series,
+    })
+}
+
+/// S1: die compaction by a piston in a periodic column (uniaxial strain).
+fn die<const D: usize>(sc: &Scene, out: Option<&Path>) -> Result<RunResult, SphError> {
+    let start = Instant::now();
+    let d = sc.die.clone().unwrap_or_default();
+    let (mat, warnings) = sc.material(d.phi0)?;
+    let w = d.width_m;
+    let pos = lattice(
+        D,
+        [0.0, 0.0, 0.0],
+        [w, d.height_m, w],
+        sc.numerics.dx_m,
+        |_| true,
+    );
+    let per = Periodic {
+        on: [true, false, D == 3],
+        lo: [0.0; 3],
+        len: [w, 0.0, w],
+    };
+    let walls = plane_walls(0.0, d.height_m, -d.piston_speed_m_s);
+    let mut sim = build_sim::<D>(sc, mat.clone(), pos, d.phi0, Vector3::zeros(), walls, per);
+    let rho_s = mat.rho_s();
+    let area = if D == 2 { w } else { w * w };
+    let mass = dg::total_mass(&sim.p);
+    let phi_bar = |sim: &Sim<D>| mass / (rho_s * area * (sim.walls[1].pos - sim.walls[0].pos));
+    let (fu, eu) = units(D);
+    let mut series = Series::new(&[
+        "t_s",
+        "mean_phi",
+        "piston_stress_Pa",
+        "floor_stress_Pa",
+        "lateral_stress_Pa",
+        "mean_pressure_Pa",
+        "expected_piston_stress_Pa",
+        &format!("piston_force_{fu}"),
+        "loading",
+    ]);
+    let expected = |phi: f64| {
+        let r = mat.eval(phi * rho_s, &mat.fresh(phi * rho_s));
+        let st = match &mat {
+            Material::Sirono { strengths, .. } => strengths.at(phi),
+            _ => unreachable!(),
+        };
+        // sph-model §3.2 S1: P = Σ + (2/3) Y once both limits are active.
+        st.sigma + 2.0 / 3.0 * r.yield_y
+    };
+    let mut reports: Vec<Option<(f64, f64)>> = vec![None; d.report_phi.len()];
+    let mut prev: Option<(f64, f64, f64)> = None;
+    let mut loading = true;
+    let mut residual_phi = None;
+    let mut max_phi_reached: f64 = 0.0;
+    let (mut fp_acc, mut ff_acc, mut nacc) = (0.0, 0.0, 0usize);
+    loop {
+        let info = sim.step()?;
+        fp_acc += info.wall_force[1];
+        ff_acc += -info.wall_force[0];
+        nacc += 1;
+        let phi = phi_bar(&sim);
+        max_phi_reached = max_phi_reached.max(phi);
+        let turning = loading && phi >= d.phi_target;
+        let record = sim.steps.is_multiple_of(sc.output.series_every) || turning;
+        if record {
+            let fp = fp_acc / nacc as f64;
+            let ff = ff_acc / nacc as f64;
+            (fp_acc, ff_acc, nacc) = (0.0, 0.0, 0);
+            let h = sim.walls[1].pos - sim.walls[0].pos;
+            let ms = dg::mean_stress(&sim.p, |i| {
+                let y = sim.p.x[i][1] - sim.walls[0].pos;
+                y > h / 3.0 && y < 2.0 * h / 3.0
+            });
+            let lateral = -ms[(0, 0)];
+            let mp = -ms.trace() / 3.0;
+            series.push(vec![
+                sim.t,
+                phi,
+                fp / area,
+                ff / area,
+                lateral,
+                mp,
+                expected(phi),
+                fp,
+                if loading { 1.0 } else { 0.0 },
+            ]);
+            if loading {
+                if let Some((phi0, p0, l0)) = prev {
+                    for (k, &target) in d.report_phi.iter().enumerate() {
+                        if reports[k].is_none() && phi0 < target && phi >= target {
+                            let t = (target - phi0) / (phi - phi0);
+                            reports[k] = Some((p0 + t * (fp / area - p0), l0 + t * (lateral - l0)));
+                        }
+                    }
+                }
+                prev = Some((phi, fp / area, lateral));
+            } else if fp <= 0.0 && residual_phi.is_none() {
+                residual_phi = Some(phi);
+            }
+        }
+        snapshot(&sim, out, sc.output.vtk_every, "")?;
+        if loading && phi >= d.phi_target {
+            loading = false;
+            sim.walls[1].vel = d.piston_speed_m_s;
+            if !d.unload {
+                break;
+            }
+        }
+        if !loading && (residual_phi.is_some() || phi < d.phi0) {
+            break;
+        }
+        if sim.steps >= MAX_STEPS {
+            break;
+        }
+    }
+    let e = dg::energies(&sim.p);
+    let mut sum = Map::new();
+    common_summary(sc, &mut sum, &warnings);
+    sum.insert("phi0".into(), json!(d.phi0));
+    sum.insert("phi_max_reached".into(), json!(max_phi_reached));
+    for (k, &target) in d.report_phi.iter().enumerate() {
+        if let Some((p, l)) = reports[k] {
+            sum.insert(format!("piston_stress_Pa_at_phi_{target}"), json!(p));
+            sum.insert(format!("lateral_stress_Pa_at_phi_{target}"), json!(l));
+            sum.insert(format!("lateral_over_piston_at_phi_{target}"), json!(l / p));
+            sum.insert(
+                format!("expected_piston_stress_Pa_at_phi_{target}"),
+                json!(expected(target)),
+            );
+        }
+    }
+    if let Some(r) = residual_phi {
+        sum.insert("residual_phi".into(), json!(r));
+    }
+    sum.insert(
+        format!("plastic_deviatoric_work_{eu}"),
+        json!(e.plastic_deviatoric),
+    );
+    sum.insert(format!("compaction_work_{eu}"), json!(e.compaction));
+    sum.insert(format!("av_heat_{eu}"), json!(e.av_heat));
+    sum.insert(format!("wall_work_{eu}"), json!(sim.wall_work));
+    sum.insert("n_particles".into(), json!(sim.p.n_free));
+    sum.insert("steps".into(), json!(sim.steps));
+    sum.insert("simulated_time_s".into(), json!(sim.t));
+    sum.insert("runtime_s".into(), json!(start.elapsed().as_secs_f64()));
+    Ok(RunResult {
+        summary: sum,
+        series,
+    })
+}
+
+/// S2b: Brazilian disk (2D plane strain) between flat frictionless platens.
+fn brazilian<const D: usize>(sc: &Scene, out: Option<&Path>) -> Result<RunResult, SphError> {
+    let start = Instant::now();
+    let b = sc.brazilian.clone().unwrap_or_default();
+    let (mat, warnings) = sc.material(b.phi)?;
+    let r = 0.5 * b.diameter_m;
+    let c = Vector3::new(0.0, r, 0.0);
+    let pos = lattice(
+        D,
+        [-r, 0.0, 0.0],
+        [r, 2.0 * r, 0.0],
+        sc.numerics.dx_m,
+        |x| (x - c).norm() < r,
+    );
+    let walls = plane_walls(0.0, 2.0 * r, -b.platen_speed_m_s);
+    let mut sim = build_sim::<D>(
+        sc,
+        mat.clone(),
+        pos,
+        b.phi,
+        Vector3::zeros(),
+        walls,
+        Periodic::default(),
+    );
+    let rho_s = mat.rho_s();
+    let y0 = mat.eval(b.phi * rho_s, &mat.fresh(b.phi * rho_s)).yield_y;
+    let rho0 = b.phi * rho_s;
+    let centre = |sim: &Sim<D>, i: usize| (sim.p.x[i] - c).norm() < 0.15 * r;
+    let mut series = Series::new(&[
+        "t_s",
+        "displacement_m",
+        "load_N_per_m",
+        "apparent_tensile_stress_Pa",
+        "centre_vm_over_Y",
+        "centre_sigma_xx_Pa",
+        "centre_sigma_yy_Pa",
+    ]);
+    let mut peak: f64 = 0.0;
+    let mut centre_yield: Option<f64> = None;
+    let (mut f_acc, mut nacc) = (0.0, 0usize);
+    loop {
+        let info = sim.step()?;
+        f_acc += 0.5 * (info.wall_force[1] - info.wall_force[0]);
+        nacc += 1;
+        let disp = 2.0 * r - (sim.walls[1].pos - sim.walls[0].pos);
+        let done = disp >= b.displacement_end * b.diameter_m || sim.steps >= MAX_STEPS;
+        if sim.steps.is_multiple_of(sc.output.series_every) || done {
+            let f = f_acc / nacc as f64;
+            (f_acc, nacc) = (0.0, 0);
+            peak = peak.max(f);
+            let ratio = dg::max_yield_ratio(&sim.p, |i| centre(&sim, i));
+            let ms = dg::mean_stress(&sim.p, |i| centre(&sim, i));
+            if centre_yield.is_none() && ratio >= 0.999 {
+                centre_yield = Some(f);
+            }
+            series.push(vec![
+                sim.t,
+                disp,
+                f,
+                2.0 * f / (std::f64::consts::PI * b.diameter_m),
+                ratio,
+                ms[(0, 0)],
+                ms[(1, 1)],
+            ]);
+        }
+        snapshot(&sim, out, sc.output.vtk_every, "")?;
+        if done {
+            break;
+        }
+    }
+    // Failure pattern: plastic strain at the centre versus under the platens.
+    let mean_eps = |sel: &dyn Fn(usize) -> bool| {
+        let v: Vec<f64> = (0..sim.p.n_free)
+            .filter(|&i| sel(i))
+            .map(|i| sim.p.eps_p[i])
+            .collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let eps_centre = mean_eps(&|i| centre(&sim, i));
+    let eps_platen = mean_eps(&|i| ((sim.p.x[i] - c)[1]).abs() > 0.8 * r);
+    let eps_axis = mean_eps(&|i| (sim.p.x[i][0]).abs() < 0.1 * r);
+    let eps_all = mean_eps(&|_| true);
+    let n_tension = (0..sim.p.n_free)
+        .filter(|&i| sim.p.hist[i].rho_cm < rho0)
+        .count();
+    let mode = if eps_centre > 0.0 && eps_axis > 2.0 * eps_all {
+        "central split (plastic zone along the loaded diameter)"
+    } else if eps_platen > 2.0 * eps_centre {
+        "shear under the platens"
+    } else {
+        "distributed shear"
+    };
+    let pd = std::f64::consts::PI * b.diameter_m;
+    // Plane strain, ν = 2/7: √(3J2) = 3.49 · 2F/(πD) at the centre (sph-model §3.2 S2).
+    let factor = {
+        let nu = 2.0 / 7.0;
+        let (sx, sy): (f64, f64) = (1.0, -3.0);
+        let sz = nu * (sx + sy);
+        let m = (sx + sy + sz) / 3.0;
+        let (a, bb, cc) = (sx - m, sy - m, sz - m);
+        (1.5 * (a * a + bb * bb + cc * cc)).sqrt()
+    };
+    let mut sum = Map::new();
+    common_summary(sc, &mut sum, &warnings);
+    sum.insert("phi".into(), json!(b.phi));
+    sum.insert("yield_stress_Pa".into(), json!(y0));
+    sum.insert("peak_load_N_per_m".into(), json!(peak));
+    sum.insert(
+        "apparent_tensile_strength_at_peak_Pa".into(),
+        json!(2.0 * peak / pd),
+    );
+    if let Some(f) = centre_yield {
+        sum.insert("centre_yield_load_N_per_m".into(), json!(f));
+        sum.insert("apparent_tensile_strength_Pa".into(), json!(2.0 * f / pd));
+    }
+    sum.insert(
+        "expected_apparent_tensile_strength_Pa".into(),
+        json!(y0 / factor),
+    );
+    let tensile = match &mat {
+        Material::Sirono { strengths, .. } => strengths.at(b.phi).tensile,
+        _ => f64::NAN,
+    };
+    sum.insert("tensile_strength_Pa".into(), json!(tensile));
+    sum.insert("failure_mode".into(), json!(mode));
+    sum.insert("plastic_strain_centre".into(), json!(eps_centre));
+    sum.insert("plastic_strain_platens".into(), json!(eps_platen));
+    sum.insert("tension_yielded_particles".into(), json!(n_tension));
+    sum.insert("n_particles".into(), json!(sim.p.n_free));
+    sum.insert("steps".into(), json!(sim.steps));
+    sum.insert("simulated_time_s".into(), json!(sim.t));
+    sum.insert("runtime_s".into(), json!(start.elapsed().as_secs_f64()));
+    Ok(RunResult {
+        summary: sum,
+        series,
+    })
+}
+
+/// S3: aggregate (sphere in 3D, disk in 2D) hitting a rigid mirror wall.
+fn impact<const D: usize>(sc: &Scene, out: Option<&Path>) -> Result<RunResult, SphError> {
+    let start = Instant::now();
+    let spec = sc.impact.clone().unwrap_or_default();
+    let r = 0.5 * spec.diameter_m;
+    let dx = sc.numerics.dx_m;
+    let support = 2.0 * sc.numerics.h_over_dx * dx;
+    let (fu, eu) = units(D);
+    let mut sum = Map::new();
+    let mut series = Series::new(&[
+        "case",
+        "t_s",
+        "com_y_m",
+        "com_vy_m_s",
+        &format!("wall_force_{fu}"),
+        "contact_radius_m",
+        "height_m",
+        "max_phi",
+        &format!("kinetic_{eu}"),
+        &format!("av_heat_{eu}"),
+        &format!("plastic_deviatoric_{eu}"),
+        &format!("compaction_{eu}"),
+    ]);
+    let mut all_warnings = Vec::new();
+    for (ci, case) in spec.cases.iter().enumerate() {
+        let (mat, warnings) = sc.material(case.phi)?;
+        all_warnings.extend(warnings);
+        let c = Vector3::new(0.0, r + support, 0.0);
+        let pos = lattice(D, [-r, support, -r], [r, support + 2.0 * r, r], dx, |x| {
+            (x - c).norm() < r
+        });
+        let walls = vec![Wall {
+            axis: 1,
+            pos: 0.0,
+            side: 1.0,
+            vel: 0.0,
+            kind: WallKind::Mirror,
+        }];
+        let v0 = Vector3::new(0.0, -case.speed_m_s, 0.0);
+        let mut sim = build_sim::<D>(
+            sc,
+            mat.clone(),
+            pos,
+            case.phi,
+            v0,
+            walls,
+            Periodic::default(),
+        );
+        let rho_s = mat.rho_s();
+        let rho0 = case.phi * rho_s;
+        let resp = mat.eval(rho0, &mat.fresh(rho0));
+        // Hertz contact time of a sphere on a rigid plane, 2.87 (m²/(R E*² v))^(1/5)
+        // (Johnson 1985, Contact Mechanics §11.4), as the time scale of the stop criterion.
+        let k = resp.eos.k;
+        let e_mod = 9.0 * k * resp.mu / (3.0 * k + resp.mu);
+        let nu = (3.0 * k - 2.0 * resp.mu) / (2.0 * (3.0 * k + resp.mu));
+        let e_star = e_mod / (1.0 - nu * nu);
+        let mass = dg::total_mass(&sim.p);
+        let m3 = rho0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+        let t_c = 2.87 * (m3 * m3 / (r * e_star * e_star * case.speed_m_s)).powf(0.2);
+        let ke_in = 0.5 * mass * case.speed_m_s * case.speed_m_s;
+        let mut t_contact: Option<f64> = None;
+        let mut t_release: Option<f64> = None;
+        let mut a_max: f64 = 0.0;
+        let mut min_height = f64::INFINITY;
+        let mut max_force: f64 = 0.0;
+        let tag = format!("_case{ci}");
+        let stop_reason;
+        loop {
+            let info = sim.step()?;
+            let fw = -info.wall_force[0];
+            max_force = max_force.max(fw);
+            let in_contact = fw != 0.0;
+            if in_contact && t_contact.is_none() {
+                t_contact = Some(sim.t);
+            }
+            let (xc, vc) = dg::com(&sim.p);
+            let n = sim.p.n_free;
+            let ymin = (0..n).map(|i| sim.p.x[i][1]).fold(f64::INFINITY, f64::min);
+            let ymax = (0..n)
+                .map(|i| sim.p.x[i][1])
+                .fold(f64::NEG_INFINITY, f64::max);
+            min_height = min_height.min(ymax - ymin);
+            let a = (0..n)
+                .filter(|&i| sim.p.x[i][1] < sim.walls[0].pos + dx)
+                .map(|i| {
+                    let d = sim.p.x[i] - xc;
+                    (d[0] * d[0] + d[2] * d[2]).sqrt() + 0.5 * dx
+                })
+                .fold(0.0, f64::max);
+            a_max = a_max.max(a);
+            if t_contact.is_some() && !in_contact && t_release.is_none() && vc[1] > 0.0 {
+                t_release = Some(sim.t);
+            }
+            if in_contact {
+                t_release = None;
+            }
+            if sim.steps.is_multiple_of(sc.output.series_every) {
+                let e = dg::energies(&sim.p);
+                let max_phi = (0..n).map(|i| sim.p.rho[i]).fold(0.0, f64::max) / rho_s;
+                series.push(vec![
+                    ci as f64,
+                    sim.t,
+                    xc[1],
+                    vc[1],
+                    fw,
+                    a,
+                    ymax - ymin,
+                    max_phi,
+                    e.kinetic,
+                    e.av_heat,
+                    e.plastic_deviatoric,
+                    e.compaction,
+                ]);
+            }
+            snapshot(&sim, out, sc.output.vtk_every, &tag)?;
+            // Separated by more than one support: the bounce is over.
+            if t_release.is_some() && ymin - sim.walls[0].pos > support {
+                stop_reason = "separated";
+                break;
+            }
+            if let Some(t0) = t_contact
+                && sim.t - t0 > spec.contact_times * t_c
+            {
+                stop_reason = "time limit (contact times)";
+                break;
+            }
+            if sim.t > 10.0 * (support / case.speed_m_s + spec.contact_times * t_c)
+                || sim.steps >= MAX_STEPS
+            {
+                stop_reason = "time limit";
+                break;
+            }
+        }
+        let (_, vc) = dg::com(&sim.p);
+        let e = dg::energies(&sim.p);
+        let restitution = (vc[1] / case.speed_m_s).max(0.0);
+        let bounced = stop_reason == "separated";
+        let groups = dg::fof_masses(&sim.p, support, D, &Periodic::default());
+        let n = sim.p.n_free;
+        let ymin = (0..n).map(|i| sim.p.x[i][1]).fold(f64::INFINITY, f64::min);
+        let depth = (0..n)
+            .filter(|&i| sim.p.rho[i] > 1.05 * rho0)
+            .map(|i| sim.p.x[i][1] - ymin + 0.5 * dx)
+            .fold(0.0, f64::max);
+        let max_phi = (0..n).map(|i| sim.p.rho[i]).fold(0.0, f64::max) / rho_s;
+        let sfx = format!("_phi_{}_v_{}", case.phi, case.speed_m_s);
+        let mut put = |k: &str, v: Value| {
+            sum.insert(format!("{k}{sfx}"), v);
+        };
+        put("restitution", json!(restitution));
+        put("bounced", json!(bounced));
+        put("stop_reason", json!(stop_reason));
+        put("contact_radius_max_m", json!(a_max));
+        put("flattening", json!(1.0 - min_height / spec.diameter_m));
+        put("max_phi", json!(max_phi));
+        put("compaction_depth_m", json!(depth));
+        put(&format!("max_wall_force_{fu}"), json!(max_force));
+        put(
+            "contact_time_s",
+            json!(t_release.or(Some(sim.t)).zip(t_contact).map(|(a, b)| a - b)),
+        );
+        put("hertz_time_estimate_s", json!(t_c));
+        put(&format!("kinetic_in_{eu}"), json!(ke_in));
+        put(&format!("kinetic_out_{eu}"), json!(e.kinetic));
+        put(&format!("av_heat_{eu}"), json!(e.av_heat));
+        put(
+            &format!("plastic_deviatoric_{eu}"),
+            json!(e.plastic_deviatoric),
+        );
+        put(&format!("compaction_{eu}"), json!(e.compaction));
+        put(
+            "largest_fragment_mass_fraction",
+            json!(groups.first().copied().unwrap_or(0.0) / mass),
+        );
+        put(
+            "second_fragment_mass_fraction",
+            json!(groups.get(1).copied().unwrap_or(0.0) / mass),
+        );
+        put("fragments", json!(groups.len()));
+        put("n_particles", json!(n));
+        put("steps", json!(sim.steps));
+    }
+    common_summary(sc, &mut sum, &all_warnings);
+    sum.insert("runtime_s".into(), json!(start.elapsed().as_secs_f64()));
+    let _ = von_mises;
+    Ok(RunResult {
+        summary: sum,
+        series,
+    })
+}

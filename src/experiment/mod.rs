@@ -1,0 +1,139 @@
+//! Strength experiments on a sample: tensile ([P] §4.1; md-model §7.2), shear ([P] §5.1;
+//! md-model §7.3) and compression (Σ(φ); md-model §7.4), the box fitting they share and
+//! the strength extraction. Choices where the spec is open are listed in
+//! `docs/experiments.md`.
+
+pub mod box_walls;
+pub mod compression;
+pub mod shear;
+pub mod strength;
+pub mod tensile;
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::engine::Simulation;
+use crate::error::{InputError, RunError};
+use crate::material::CM_PER_UM;
+use crate::output::{Series, Summary};
+
+pub use compression::{CompressionParams, Precompact};
+pub use shear::ShearParams;
+pub use strength::PlateChoice;
+pub use tensile::TensileParams;
+
+type V3 = Vector3<f64>;
+
+/// What an experiment hands back to the scene runner.
+#[derive(Debug, Default)]
+pub struct Outcome {
+    pub summary: Summary,
+    pub series: Series,
+    /// Extra tables: (file name, table, header comment).
+    pub tables: Vec<(String, Series, String)>,
+}
+
+/// How the push distance is split between the plates (md-model §10.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PushMode {
+    /// Each plate moves the push distance (the original code; the gap closes by twice it).
+    #[default]
+    PerWall,
+    /// The gap closes by the push distance (each plate moves half).
+    Total,
+}
+
+/// The push phase that fixes the plates to the sample ([P] §4.1; md-model §7.2 step 1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Push {
+    /// Push distance in grain radii; default 1 for φ < 0.2 and 0.5 above ([P] §4.1).
+    pub distance_radii: Option<f64>,
+    pub mode: PushMode,
+    /// Plate speed while pushing [cm s⁻¹] (the original hard-codes 1).
+    pub speed_cm_s: f64,
+    /// Steps to hold the plates still after the push, before the contact reset.
+    pub hold_steps: u64,
+}
+
+impl Default for Push {
+    fn default() -> Self {
+        Self { distance_radii: None, mode: PushMode::PerWall, speed_cm_s: 1.0, hold_steps: 0 }
+    }
+}
+
+impl Push {
+    /// Distance each plate moves [cm] for a sample of filling factor `phi`.
+    pub fn per_wall(&self, phi: f64, radius: f64) -> f64 {
+        // [P] §4.1: 1 r below φ = 0.2, 0.5 r above.
+        let d = self.distance_radii.unwrap_or(if phi < 0.2 { 1.0 } else { 0.5 }) * radius;
+        match self.mode {
+            PushMode::PerWall => d,
+            PushMode::Total => 0.5 * d,
+        }
+    }
+
+    pub fn validate(&self, key: &str) -> Result<(), InputError> {
+        if let Some(d) = self.distance_radii
+            && !(d.is_finite() && d >= 0.0)
+        {
+            return Err(InputError::invalid(format!("{key}.distance_radii"), "must be a non-negative number of grain radii (paper: 1 for φ < 0.2, 0.5–0.1 above)"));
+        }
+        if !(self.speed_cm_s.is_finite() && self.speed_cm_s > 0.0) {
+            return Err(InputError::invalid(format!("{key}.speed_cm_s"), "must be a positive plate speed in cm/s (the original uses 1)"));
+        }
+        Ok(())
+    }
+}
+
+/// Moves the bottom plate up and the top plate down by `per_wall` each at `speed`, then
+/// holds them for `hold` steps. Returns the steps taken.
+pub(crate) fn push_plates(sim: &mut Simulation, per_wall: f64, speed: f64, hold: u64, pb: &indicatif::ProgressBar) -> Result<u64, RunError> {
+    let steps = (per_wall / (speed * sim.dt)).round() as u64;
+    if steps > 0 {
+        // The last step's speed is trimmed so that each plate moves exactly `per_wall`.
+        let v = per_wall / (steps as f64 * sim.dt);
+        sim.walls[box_walls::BOTTOM].velocity = V3::new(0.0, v, 0.0);
+        sim.walls[box_walls::TOP].velocity = V3::new(0.0, -v, 0.0);
+        for _ in 0..steps {
+            sim.step()?;
+            pb.inc(1);
+        }
+    }
+    for w in sim.walls.iter_mut() {
+        w.velocity = V3::zeros();
+    }
+    for _ in 0..hold {
+        sim.step()?;
+        pb.inc(1);
+    }
+    Ok(steps + hold)
+}
+
+/// Checks a positive finite quantity.
+pub(crate) fn positive(key: &str, v: f64, fix: &str) -> Result<(), InputError> {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(InputError::invalid(key, format!("{v} is not allowed: {fix}"))) }
+}
+
+/// µm from cm.
+pub(crate) fn um(x: f64) -> f64 {
+    x / CM_PER_UM
+}
+
+/// Dissipated energy columns of the ledger (F_c δ_c units, relative to a baseline).
+pub(crate) const DISSIPATION_COLUMNS: [&str; 8] = [
+    "dissipated_rolling_FcDc",
+    "dissipated_sliding_FcDc",
+    "dissipated_twisting_FcDc",
+    "dissipated_damping_FcDc",
+    "dissipated_contact_FcDc",
+    "dissipated_wall_FcDc",
+    "dissipated_total_FcDc",
+    "external_work_FcDc",
+];
+
+/// The ledger's dissipation channels [erg], in the order of [`DISSIPATION_COLUMNS`].
+pub(crate) fn dissipation(l: &crate::ledger::Ledger) -> [f64; 8] {
+    [l.dissipated_rolling, l.dissipated_sliding, l.dissipated_twisting, l.dissipated_damping, l.dissipated_contact, l.dissipated_wall, l.dissipated(), l.external_work]
+}

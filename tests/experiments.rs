@@ -1,0 +1,142 @@
+//! Tensile, shear and compression experiments on small samples (release: a few seconds).
+
+use std::path::PathBuf;
+
+use dustcal::effects::Effects;
+use dustcal::engine::{Simulation, time_step};
+use dustcal::material::Material;
+use dustcal::output::Summary;
+use dustcal::sample::Sample;
+use dustcal::scene::Scene;
+use dustcal::walls::Wall;
+use nalgebra::Vector3;
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dustcal-exp-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn run(text: &str, name: &str) -> Summary {
+    let scene = Scene::parse(text, std::path::Path::new(name)).expect("valid scene");
+    dustcal::run::run_scene(&scene, &out_dir(name), true).expect("run")
+}
+
+/// A full fcc slab (13 layers along y), JKR only: it must break along one close-packed
+/// plane, and its strength must be what the bonds across that plane hold, Σ F_c |n_y| / A.
+#[test]
+fn lattice_slab_strength_counts_the_broken_bonds() {
+    let s = run(
+        r#"
+[scene]
+name = "lattice-tensile"
+seed = 3
+[effects]
+rolling = "off"
+sliding = "off"
+twisting = "off"
+damping = "viscoelastic"
+[effects.glue]
+kappa_max = 2.0
+wall_multiplier = 3.0
+[sample]
+method = "lattice"
+size_um = [5.0, 13.0, 5.0]
+[experiment]
+kind = "tensile"
+pull_speed_cm_s = 1.0
+pull_distance_um = 0.02
+window_steps = 10
+peak_smoothing_um = 0.0
+side_walls = false
+push = { distance_radii = 0.002, speed_cm_s = 1.0, hold_steps = 2000 }
+"#,
+        "lattice-tensile",
+    );
+    let t = s.get_f64("tensile_strength_Pa").unwrap();
+    let expected = s.get_f64("rupture_bond_strength_Pa").unwrap();
+    let bonds = s.get_f64("rupture_crossing_bonds").unwrap();
+    assert_eq!(s.0["rupture_separated"], true, "{s:?}");
+    assert_eq!(s.0["rupture_at_plate"], false, "the glue keeps the crack off the plates: {s:?}");
+    assert!(bonds >= 10.0, "a whole plane of bonds breaks: {bonds}");
+    // Margin: the bonds of one plane do not all peak in the same step (±25 %).
+    assert!((t / expected - 1.0).abs() < 0.25, "T = {t} Pa, n F_c / A = {expected} Pa ({bonds} bonds)");
+}
+
+/// The force a wall records is minus the sum of the forces its grains feel (no pair
+/// contacts, no damping, no gravity), with the sliding springs loaded by a tangential move.
+#[test]
+fn wall_force_is_the_sum_of_the_grain_forces() {
+    let m = Material::silicate();
+    let r = m.radius;
+    let pos: Vec<Vector3<f64>> = (0..6).map(|k| Vector3::new(3.0 * r * k as f64, r * (1.0 - 0.002 * k as f64) - 1e-8, 0.2 * r * k as f64)).collect();
+    let sample = Sample::at_rest(m.params.clone(), pos, Default::default());
+    let mut effects = Effects::none();
+    effects.sliding = dustcal::effects::Spring::Inelastic;
+    effects.rolling = dustcal::effects::Spring::Elastic;
+    let dt = time_step(&m, 0.025).unwrap();
+    let mut sim = Simulation::new(m, effects, dt, &sample).unwrap();
+    let mut w = Wall::new("floor", Vector3::zeros(), Vector3::y()).unwrap();
+    w.velocity = Vector3::new(2.0, 0.0, 0.5);
+    sim.set_walls(vec![w]).unwrap();
+    assert_eq!(sim.wall_contacts(), 6);
+    for _ in 0..400 {
+        sim.step().unwrap();
+        let sum = sim.force.iter().fold(Vector3::zeros(), |a, f| a + f);
+        let wf = sim.walls[0].force;
+        let scale = wf.norm().max(1e-30);
+        assert!((sum + wf).norm() <= 1e-10 * scale, "Σ grain forces {sum:?} vs wall record {wf:?}");
+        assert!((sum - sim.walls[0].force_on_grains).norm() <= 1e-10 * scale);
+    }
+    assert!(sim.walls[0].force.x.abs() > 0.0, "the sliding springs carry a tangential force");
+}
+
+const SHEAR_SLAB: &str = r#"
+[scene]
+name = "lattice-shear"
+seed = 5
+[sample]
+method = "lattice"
+size_um = [5.0, 6.0, 5.0]
+[experiment]
+kind = "shear"
+window_steps = 20
+push = { distance_radii = 0.002, speed_cm_s = 1.0, hold_steps = 1000 }
+"#;
+
+/// A shear run whose plate does not move measures no traction.
+#[test]
+fn shear_at_zero_speed_gives_zero_traction() {
+    let still = run(&format!("{SHEAR_SLAB}shear_speed_cm_s = 0.0\nsteps = 3000\n"), "shear-still");
+    let moving = run(&format!("{SHEAR_SLAB}shear_speed_cm_s = 10.0\nshear_distance_um = 0.01\n"), "shear-moving");
+    let t0 = still.get_f64("max_abs_traction_Pa").unwrap();
+    let t1 = moving.get_f64("shear_strength_Pa").unwrap();
+    assert!(t1 > 10.0, "a moving plate shears the slab: {t1} Pa");
+    assert!(t0 <= 1e-6 * t1, "zero speed: |τ| = {t0} Pa vs {t1} Pa when moving");
+}
+
+/// Σ(φ) of a small RBD cake: rises with φ and the summary map has the grid keys.
+#[test]
+fn compression_curve_rises() {
+    let s = run(
+        r#"
+[scene]
+name = "rbd-compression"
+seed = 2
+[sample]
+method = "rbd"
+footprint_x_um = 6.0
+footprint_z_um = 6.0
+height_um = 8.0
+[experiment]
+kind = "compression"
+wall_speed_cm_s = 50.0
+phi_stop = 0.3
+phi_grid = [0.2, 0.3]
+"#,
+        "rbd-compression",
+    );
+    let at = s.0["compressive_strength_Pa_at"].as_object().unwrap();
+    let (a, b) = (at["0.2"].as_f64().unwrap(), at["0.3"].as_f64().unwrap());
+    assert!(b > a && b > 0.0, "Σ(0.2) = {a}, Σ(0.3) = {b}");
+}

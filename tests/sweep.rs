@@ -1,0 +1,66 @@
+//! Sweeps: a resumed sweep writes the same tables as an uninterrupted one, bit for bit.
+
+use std::path::{Path, PathBuf};
+
+use dustcal::sweep::{SweepFile, SweepOptions, run_sweep};
+
+const SWEEP: &str = r#"
+[sweep]
+name = "resume-test"
+seeds = [1, 2]
+threads = 2
+
+[base.sample]
+method = "lattice"
+size_um = [4.0, 5.0, 4.0]
+
+[base.experiment]
+kind = "tensile"
+pull_distance_um = 0.003
+window_steps = 20
+side_walls = false
+push = { distance_radii = 0.002, speed_cm_s = 1.0 }
+
+[[methods]]
+name = "lattice"
+phi_path = "sample.target_phi"
+[[methods.points]]
+phi = 0.6
+[[methods.points]]
+phi = 0.7
+
+[[variants]]
+name = "kappa2"
+set = { "effects.glue.kappa_max" = 2.0 }
+"#;
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dustcal-sweep-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn tables(d: &Path) -> Vec<Vec<u8>> {
+    ["tensile.csv", "tensile_vs_nc.csv", "runs.csv"].iter().map(|t| std::fs::read(d.join(t)).unwrap()).collect()
+}
+
+#[test]
+fn resumed_sweep_gives_the_same_tables() {
+    let f = SweepFile::parse(SWEEP, Path::new("resume-test.toml")).unwrap();
+    assert_eq!(f.runs().unwrap().len(), 4);
+    let whole = dir("whole");
+    let r = run_sweep(&f, &whole, &SweepOptions { quiet: true, ..Default::default() }).unwrap();
+    assert_eq!((r.ran, r.skipped, r.failed.len()), (4, 0, 0));
+    let parts = dir("parts");
+    // "Ctrl-C" after one run, then resume; a half-written run (no summary) is redone.
+    let a = run_sweep(&f, &parts, &SweepOptions { quiet: true, max_new_runs: Some(1), threads: Some(1) }).unwrap();
+    assert_eq!(a.ran, 1);
+    let b = run_sweep(&f, &parts, &SweepOptions { quiet: true, ..Default::default() }).unwrap();
+    assert_eq!((b.ran, b.skipped), (3, 1));
+    assert_eq!(tables(&whole), tables(&parts));
+    let c = run_sweep(&f, &parts, &SweepOptions { quiet: true, ..Default::default() }).unwrap();
+    assert_eq!((c.ran, c.skipped), (0, 4));
+    let t = String::from_utf8(std::fs::read(whole.join("tensile.csv")).unwrap()).unwrap();
+    assert!(t.lines().any(|l| l.starts_with("method,variant,phi_target,phi,phi_std,n_c,n_c_std,strength_Pa,strength_std_Pa,runs")));
+    assert_eq!(t.lines().filter(|l| l.starts_with("lattice,kappa2,")).count(), 2);
+}
