@@ -22,7 +22,8 @@ fn cake(n: usize) -> Sample {
 
 fn bench(c: &mut Criterion) {
     let m = Material::silicate();
-    let sample = cake(20_000);
+    let unsorted = cake(20_000);
+    let sample = unsorted.sorted_spatially(m.radius);
     let dt = DEFAULT_DT_FRACTION * m.sliding_period;
     let sets = [
         ("all", Effects::default()),
@@ -48,6 +49,11 @@ fn bench(c: &mut Criterion) {
     g.sample_size(20);
     g.measurement_time(std::time::Duration::from_secs(6));
     g.throughput(Throughput::Elements(sample.len() as u64));
+    {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let mut sim = pool.install(|| Simulation::new(m.clone(), Effects::default(), dt, &unsorted).unwrap());
+        g.bench_function("all-growth-order/1t", |b| b.iter(|| pool.install(|| sim.step().unwrap())));
+    }
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)

@@ -51,7 +51,8 @@ pub fn build_sample(scene: &Scene, material: &Material, quiet: bool) -> Result<S
             if let Some(pb) = pb {
                 pb.finish_and_clear();
             }
-            s
+            // Grains close in space close in memory: better cache use, same physics.
+            s.map(|s| s.sorted_spatially(material.radius))
         }
         (_, None) => Err(InputError::invalid("sample", "this experiment needs a [sample] table")),
     }
@@ -79,13 +80,15 @@ pub fn run_scene(scene: &Scene, out: &Path, quiet: bool) -> Result<Summary, RunE
     std::fs::create_dir_all(out).map_err(|e| RunError::Io { path: out.to_path_buf(), source: e })?;
     let material = Material::new(scene.material.clone())?;
     let dt = time_step(&material, scene.integrator.dt_fraction)?;
+    let t_build = Instant::now();
     let sample = build_sample(scene, &material, quiet)?;
+    let build_seconds = t_build.elapsed().as_secs_f64();
     let mut sim = Simulation::new(material.clone(), scene.effects, dt, &sample)?;
     sim.set_skin(scene.integrator.skin_radii * material.radius)?;
     let (summary, series) = match &scene.experiment {
         Experiment::PairPulloff { speed_cm_s } => pair_pulloff(scene, &mut sim, *speed_cm_s, quiet)?,
         Experiment::Free { steps, initial_speed_cm_s } => free(scene, &mut sim, *steps, *initial_speed_cm_s, quiet)?,
-        Experiment::Generate => (base_summary(scene, &sim, 0, 0.0), Series::new(&[])),
+        Experiment::Generate => (generate_summary(scene, &sim, &sample, build_seconds), Series::new(&[])),
         Experiment::Tensile(p) => experiment_outcome(crate::experiment::tensile::run(scene, &mut sim, p, quiet)?, out, scene)?,
         Experiment::Shear(p) => experiment_outcome(crate::experiment::shear::run(scene, &mut sim, p, quiet)?, out, scene)?,
         Experiment::Compression(p) => experiment_outcome(crate::experiment::compression::run(scene, &mut sim, p, out, quiet)?, out, scene)?,
@@ -110,6 +113,20 @@ fn experiment_outcome(o: crate::experiment::Outcome, out: &Path, scene: &Scene) 
         table.write(&out.join(name), &format!("{comment}\nscene '{}'", scene.scene.name))?;
     }
     Ok((o.summary, o.series))
+}
+
+/// Summary of a built sample: φ (N V_p / V in the measuring cuboid, docs/generators.md),
+/// n_c, method and the time it took.
+fn generate_summary(scene: &Scene, sim: &Simulation, sample: &Sample, seconds: f64) -> Summary {
+    let mut s = base_summary(scene, sim, 0, seconds);
+    s.set("method", sample.provenance.generator.clone());
+    s.set(
+        "filling_factor",
+        crate::observe::phi_bulk(sample, &sim.material, crate::observe::DEFAULT_INSET_RADII),
+    );
+    let hist = crate::observe::contact_histogram(sample);
+    s.set("contact_histogram", hist);
+    s
 }
 
 fn pair_pulloff(scene: &Scene, sim: &mut Simulation, speed: f64, quiet: bool) -> Result<(Summary, Series), RunError> {

@@ -131,4 +131,62 @@ impl Sample {
         }
         self.contacts = contacts;
     }
+
+    /// The same sample with the grains renumbered along a Morton (Z-order) curve of
+    /// cells of edge 2r, so that grains close in space are close in memory (better cache
+    /// use in the contact loop). Contacts are renumbered and re-sorted; a contact whose
+    /// grains swap order has its pointers swapped, so the physics is unchanged.
+    pub fn sorted_spatially(&self, radius: f64) -> Self {
+        let n = self.len();
+        if n == 0 {
+            return self.clone();
+        }
+        let min = self.positions.iter().fold(Vector3::repeat(f64::INFINITY), |a, p| a.inf(p));
+        let cell = 2.0 * radius;
+        let spread = |v: u64| {
+            // 21 bits per axis interleaved (Morton 1966).
+            let mut x = v & 0x1f_ffff;
+            x = (x | x << 32) & 0x1f_0000_0000_ffff;
+            x = (x | x << 16) & 0x1f_0000_ff00_00ff;
+            x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+            x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+            (x | x << 2) & 0x1249_2492_4924_9249
+        };
+        let key = |p: &Vector3<f64>| {
+            let c = (p - min) / cell;
+            spread(c.x as u64) | spread(c.y as u64) << 1 | spread(c.z as u64) << 2
+        };
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        order.sort_by_key(|&k| (key(&self.positions[k as usize]), k));
+        let mut new_index = vec![0u32; n];
+        for (new, &old) in order.iter().enumerate() {
+            new_index[old as usize] = new as u32;
+        }
+        let pick = |v: &Vec<Vector3<f64>>| if v.is_empty() { Vec::new() } else { order.iter().map(|&k| v[k as usize]).collect() };
+        let mut contacts: Vec<ContactState> = self
+            .contacts
+            .iter()
+            .map(|c| {
+                let (i, j) = (new_index[c.i as usize], new_index[c.j as usize]);
+                if i < j {
+                    ContactState { i, j, ..*c }
+                } else {
+                    // i and j swap roles: n_c flips, pointers swap, the twist angle (about
+                    // n_c) keeps its sense relative to the new normal.
+                    ContactState { i: j, j: i, n1: c.n2, n2: c.n1, ..*c }
+                }
+            })
+            .collect();
+        contacts.sort_by_key(|c| (c.i, c.j));
+        Self {
+            material: self.material.clone(),
+            positions: pick(&self.positions),
+            velocities: pick(&self.velocities),
+            angular_velocities: pick(&self.angular_velocities),
+            forces: pick(&self.forces),
+            torques: pick(&self.torques),
+            contacts,
+            provenance: self.provenance.clone(),
+        }
+    }
 }

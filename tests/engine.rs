@@ -240,3 +240,28 @@ fn golden_forces_and_torques_of_32_grains() {
         }
     }
 }
+
+/// Renumbering the grains along a space-filling curve leaves the physics unchanged:
+/// the trajectories agree to round-off (the summation order differs).
+#[test]
+fn spatial_sorting_does_not_change_the_physics() {
+    let m = Material::silicate();
+    let s = block32(&m);
+    let sorted = s.sorted_spatially(m.radius);
+    assert_eq!(sorted.contacts.len(), s.contacts.len());
+    let dt = DEFAULT_DT_FRACTION * m.sliding_period;
+    let mut a = Simulation::new(m.clone(), all_effects(), dt, &s).unwrap();
+    let mut b = Simulation::new(m.clone(), all_effects(), dt, &sorted).unwrap();
+    for _ in 0..3000 {
+        a.step().unwrap();
+        b.step().unwrap();
+    }
+    // match grains by their unique initial positions
+    for (k, x0) in s.positions.iter().enumerate() {
+        let kb = sorted.positions.iter().position(|y| y == x0).unwrap();
+        let d = (a.pos[k] - b.pos[kb]).norm();
+        assert!(d < 1e-9 * m.radius, "grain {k}: trajectories differ by {d:e} cm");
+        assert!((a.omega[k] - b.omega[kb]).norm() <= 1e-9 * a.omega[k].norm().max(1.0));
+    }
+    assert_eq!(a.contacts(), b.contacts());
+}
