@@ -50,9 +50,15 @@ fn bench(c: &mut Criterion) {
     g.measurement_time(std::time::Duration::from_secs(6));
     g.throughput(Throughput::Elements(sample.len() as u64));
     {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        let mut sim = pool.install(|| Simulation::new(m.clone(), Effects::default(), dt, &unsorted).unwrap());
-        g.bench_function("all-growth-order/1t", |b| b.iter(|| pool.install(|| sim.step().unwrap())));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let mut sim =
+            pool.install(|| Simulation::new(m.clone(), Effects::default(), dt, &unsorted).unwrap());
+        g.bench_function("all-growth-order/1t", |b| {
+            b.iter(|| pool.install(|| sim.step().unwrap()))
+        });
     }
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new()

@@ -207,11 +207,12 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         let n = dv / dist;
         let delta = 2.0 * c.radius - dist;
         // JKR normal force (Wada et al. 2007 Eq. 3) with m_n and the glue factor κ.
-        let a = jkr::contact_radius(&c.pair, delta);
+        let (s_a, _) = jkr::solve(&c.pair, delta);
+        let a = c.pair.a0 * s_a * s_a;
         let scale = c.kappa(&xi, &xj) * c.normal_modifier;
-        let mut fn_ = scale * jkr::force(&c.pair, a);
+        let mut fn_ = scale * jkr::force_s(&c.pair, s_a);
         if L {
-            let u = scale * jkr::potential(&c.pair, a);
+            let u = scale * jkr::potential_s(&c.pair, s_a);
             t.u_normal += u;
             if created {
                 t.d_contact -= u;
@@ -420,11 +421,12 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         }
         t.wall_active += 1;
         // JKR with the wall's reduced radius R_w = r (paper §4.1).
-        let a = jkr::contact_radius(w_jkr, delta);
+        let (s_a, _) = jkr::solve(w_jkr, delta);
+        let a = w_jkr.a0 * s_a * s_a;
         let scale = wall.compression * c.normal_modifier;
-        let mut fn_ = scale * jkr::force(w_jkr, a);
+        let mut fn_ = scale * jkr::force_s(w_jkr, s_a);
         if L {
-            let u = scale * jkr::potential(w_jkr, a);
+            let u = scale * jkr::potential_s(w_jkr, s_a);
             t.u_wall += u;
             if created {
                 t.d_wall -= u;

@@ -141,7 +141,10 @@ impl Sample {
         if n == 0 {
             return self.clone();
         }
-        let min = self.positions.iter().fold(Vector3::repeat(f64::INFINITY), |a, p| a.inf(p));
+        let min = self
+            .positions
+            .iter()
+            .fold(Vector3::repeat(f64::INFINITY), |a, p| a.inf(p));
         let cell = 2.0 * radius;
         let spread = |v: u64| {
             // 21 bits per axis interleaved (Morton 1966).
@@ -162,7 +165,13 @@ impl Sample {
         for (new, &old) in order.iter().enumerate() {
             new_index[old as usize] = new as u32;
         }
-        let pick = |v: &Vec<Vector3<f64>>| if v.is_empty() { Vec::new() } else { order.iter().map(|&k| v[k as usize]).collect() };
+        let pick = |v: &Vec<Vector3<f64>>| {
+            if v.is_empty() {
+                Vec::new()
+            } else {
+                order.iter().map(|&k| v[k as usize]).collect()
+            }
+        };
         let mut contacts: Vec<ContactState> = self
             .contacts
             .iter()
@@ -173,7 +182,13 @@ impl Sample {
                 } else {
                     // i and j swap roles: n_c flips, pointers swap, the twist angle (about
                     // n_c) keeps its sense relative to the new normal.
-                    ContactState { i: j, j: i, n1: c.n2, n2: c.n1, ..*c }
+                    ContactState {
+                        i: j,
+                        j: i,
+                        n1: c.n2,
+                        n2: c.n1,
+                        ..*c
+                    }
                 }
             })
             .collect();

@@ -260,7 +260,10 @@ fn spatial_sorting_does_not_change_the_physics() {
     for (k, x0) in s.positions.iter().enumerate() {
         let kb = sorted.positions.iter().position(|y| y == x0).unwrap();
         let d = (a.pos[k] - b.pos[kb]).norm();
-        assert!(d < 1e-9 * m.radius, "grain {k}: trajectories differ by {d:e} cm");
+        assert!(
+            d < 1e-9 * m.radius,
+            "grain {k}: trajectories differ by {d:e} cm"
+        );
         assert!((a.omega[k] - b.omega[kb]).norm() <= 1e-9 * a.omega[k].norm().max(1.0));
     }
     assert_eq!(a.contacts(), b.contacts());

@@ -3,12 +3,11 @@
 
 use crate::material::JkrConstants;
 
-/// Maximum Newton iterations of the a(δ) solve. Near the double root at δ = −δ_c the
-/// convergence is only linear; 60 iterations reach round-off even there.
+/// Maximum Newton iterations of the a(δ) solve (a guard: from the table seed one or two
+/// iterations suffice everywhere, the pull-off point included).
 pub const MAX_NEWTON_ITERATIONS: u32 = 60;
-/// Relative Newton step below which the iteration stops: with quadratic convergence the
-/// iterate after such a step is accurate to ~(1e-7)² = 1e-14 (near the double root at
-/// −δ_c the overlap residual is quadratic in the error of a, so it stays below 1e-12).
+/// Relative Newton step below which the iteration stops; quadratic convergence puts the
+/// iterate after such a step at ~1e-14.
 pub const NEWTON_TOLERANCE: f64 = 1e-7;
 
 /// Overlap for a given contact radius, δ/δ₀ = 3α² − 2α^{1/2} with α = a/a₀
@@ -19,11 +18,111 @@ pub fn overlap_from_radius(c: &JkrConstants, a: f64) -> f64 {
     c.delta0 * (3.0 * alpha * alpha - 2.0 * alpha.sqrt())
 }
 
-/// Contact radius a(δ) on the stable branch, δ clamped to ≥ −δ_c.
-///
-/// Newton on x = √a for f(x) = x⁴ − (2/3) a₀^{3/2} x − δR = 0 (md-model §2), seeded
-/// with a_guess = a_c + (a₀ − a_c)√((δ+δ_c)/(δ₀+δ_c)) (the original GPU seed). f is
-/// convex for x > 0, so from the right of the root Newton descends monotonically.
+/// s_c = √(a_c/a₀) = 6^{−1/3}, the turning point of δ(a) at the pull-off point.
+#[inline]
+fn s_c() -> f64 {
+    6f64.powf(-1.0 / 3.0)
+}
+
+/// Newton for w = s − s_c ≥ 0, s = √(a/a₀), from the JKR relation
+/// δ/δ₀ = 3s⁴ − 2s (Wada et al. 2007 Eq. 4; md-model §2's quartic in x = √a divided by
+/// a₀²), expanded exactly about the double root s_c:
+/// q(w) = 3w⁴ + 12 s_c w³ + 18 s_c² w² = Δu with Δu = (δ + δ_c)/δ₀ ≥ 0.
+/// In w the root is simple for Δu > 0 and w = 0 at Δu = 0, so the solve stays
+/// well-conditioned right up to the pull-off point (in s it is a double root, determined
+/// only to √ε). q is convex on w ≥ 0: from the right Newton descends monotonically.
+#[inline]
+fn newton(du: f64, mut w: f64) -> (f64, u32) {
+    if du <= 0.0 {
+        return (0.0, 0);
+    }
+    let sc = s_c();
+    let (c3, c2) = (12.0 * sc, 18.0 * sc * sc);
+    let mut it = 0;
+    while it < MAX_NEWTON_ITERATIONS {
+        it += 1;
+        let q = ((3.0 * w + c3) * w + c2) * w * w - du;
+        let qp = ((12.0 * w + 3.0 * c3) * w + 2.0 * c2) * w;
+        if qp <= 0.0 {
+            w = (du / c2).sqrt();
+            continue;
+        }
+        let next = (w - q / qp).max(0.0);
+        let done = (next - w).abs() <= NEWTON_TOLERANCE * next;
+        w = next;
+        if done {
+            break;
+        }
+    }
+    (w, it)
+}
+
+/// Seed table: w at t = √(Δu/(1 − u_c)) on a uniform grid, t ∈ [0, SEED_T_MAX]
+/// (δ up to ≈ 115 δ₀), with u_c = −δ_c/δ₀. Linear interpolation is accurate to ~1e-8, so
+/// one Newton step reaches round-off. Universal: the normalised relation has no material
+/// constant.
+const SEED_NODES: usize = 4096;
+const SEED_T_MAX: f64 = 8.0;
+
+/// 1 − u_c = 1 + δ_c/δ₀ = 1 + 3/(2·6^{1/3}).
+#[inline]
+fn span() -> f64 {
+    1.0 + 1.5 / 6f64.cbrt()
+}
+
+/// Seed without the table: w₀ = √(Δu/(18 s_c²)) (the leading term), which lies right of
+/// the root.
+#[inline]
+fn quadratic_seed(du: f64) -> f64 {
+    let sc = s_c();
+    (du / (18.0 * sc * sc)).sqrt()
+}
+
+fn seed_table() -> &'static [f64] {
+    static TABLE: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        (0..=SEED_NODES)
+            .map(|k| {
+                let t = SEED_T_MAX * k as f64 / SEED_NODES as f64;
+                let du = span() * t * t;
+                let mut w = newton(du, quadratic_seed(du)).0;
+                for _ in 0..2 {
+                    w = newton(du, w).0;
+                }
+                w
+            })
+            .collect()
+    })
+}
+
+/// s = √(a/a₀) for the overlap `delta`, clamped to δ ≥ −δ_c, and the Newton iterations
+/// used, seeded by the interpolated table (or the leading-order seed beyond it).
+#[inline]
+pub fn solve(c: &JkrConstants, delta: f64) -> (f64, u32) {
+    let du = ((delta + c.delta_c) / c.delta0).max(0.0);
+    let pos = (du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX);
+    let seed = if pos < SEED_NODES as f64 {
+        let table = seed_table();
+        let k = pos as usize;
+        let f = pos - k as f64;
+        table[k] + f * (table[k + 1] - table[k])
+    } else {
+        quadratic_seed(du)
+    };
+    let (w, it) = newton(du, seed);
+    (s_c() + w, it)
+}
+
+/// The solver without the seed table (the leading-order seed and Newton), kept for the
+/// accuracy-versus-time measurement.
+pub fn contact_radius_untabulated(c: &JkrConstants, delta: f64) -> (f64, u32) {
+    let du = ((delta + c.delta_c) / c.delta0).max(0.0);
+    let (w, it) = newton(du, quadratic_seed(du));
+    let s = s_c() + w;
+    (c.a0 * s * s, it)
+}
+
+/// Contact radius a(δ) [cm] on the stable branch, δ clamped to ≥ −δ_c (see [`solve`]).
 #[inline]
 pub fn contact_radius(c: &JkrConstants, delta: f64) -> f64 {
     contact_radius_counted(c, delta).0
@@ -32,34 +131,24 @@ pub fn contact_radius(c: &JkrConstants, delta: f64) -> f64 {
 /// As [`contact_radius`], also returning the number of Newton iterations used.
 #[inline]
 pub fn contact_radius_counted(c: &JkrConstants, delta: f64) -> (f64, u32) {
-    let delta = delta.max(-c.delta_c);
-    let a0_32 = c.a0 * c.a0.sqrt();
-    let rhs = delta * c.reduced_radius;
-    let seed = c.a_c + (c.a0 - c.a_c) * ((delta + c.delta_c) / (c.delta0 + c.delta_c)).sqrt();
-    // The seed lies left of the root for δ < δ₀; the first Newton step then overshoots
-    // to the right, after which the iteration is monotone. Start from max(seed, x_c).
-    let x_c = c.a_c.sqrt();
-    let mut x = seed.sqrt().max(x_c);
-    let mut it = 0;
-    while it < MAX_NEWTON_ITERATIONS {
-        it += 1;
-        let x3 = x * x * x;
-        let fp = 4.0 * x3 - 2.0 / 3.0 * a0_32;
-        let f = x3 * x - 2.0 / 3.0 * a0_32 * x - rhs;
-        if fp <= 0.0 {
-            // At (or numerically below) the turning point x_c: the double root.
-            x = x_c;
-            break;
-        }
-        let step = f / fp;
-        let next = (x - step).max(x_c);
-        let done = (next - x).abs() <= NEWTON_TOLERANCE * next;
-        x = next;
-        if done {
-            break;
-        }
-    }
-    (x * x, it)
+    let (s, it) = solve(c, delta);
+    (c.a0 * s * s, it)
+}
+
+/// Normal force from s = √(a/a₀): F = 4F_c(s⁶ − s³) (Wada et al. 2007 Eq. 3).
+#[inline]
+pub fn force_s(c: &JkrConstants, s: f64) -> f64 {
+    let s3 = s * s * s;
+    4.0 * c.f_c * s3 * (s3 - 1.0)
+}
+
+/// Potential from s = √(a/a₀) (see [`potential`]).
+#[inline]
+pub fn potential_s(c: &JkrConstants, s: f64) -> f64 {
+    // U = 4·6^{1/3} F_c δ_c α²[(4/5)α³ − (4/3)α^{3/2} + 1/3] with α = s².
+    let s2 = s * s;
+    let s3 = s2 * s;
+    4.0 * 6f64.cbrt() * c.f_c * c.delta_c * s2 * s2 * (0.8 * s3 * s3 - 4.0 / 3.0 * s3 + 1.0 / 3.0)
 }
 
 /// Normal force F(a) = F_c(4α³ − 4α^{3/2}) [dyn], positive = repulsive
@@ -169,6 +258,31 @@ mod tests {
                 "δ = {d}: dU/dδ = {dudd}, F = {f}"
             );
         }
+    }
+
+    #[test]
+    fn table_seed_needs_about_one_newton_step_and_agrees_with_the_reference() {
+        let c = pair();
+        let mut total = 0u32;
+        let n = 10_000;
+        for k in 0..n {
+            let delta = -c.delta_c + (k as f64 / n as f64) * (3.0 * c.delta0 + c.delta_c);
+            let (a, it) = contact_radius_counted(&c, delta);
+            let (b, _) = contact_radius_untabulated(&c, delta);
+            assert!(
+                (a - b).abs() <= 1e-12 * c.a0,
+                "δ = {delta:e}: {a:e} vs {b:e}"
+            );
+            let s = (a / c.a0).sqrt();
+            assert!((force_s(&c, s) - force(&c, a)).abs() <= 1e-12 * c.f_c);
+            assert!((potential_s(&c, s) - potential(&c, a)).abs() <= 1e-12 * c.energy_unit());
+            total += it;
+        }
+        let mean = total as f64 / n as f64;
+        assert!(
+            mean <= 1.6,
+            "mean Newton iterations from the table seed: {mean}"
+        );
     }
 
     #[test]
