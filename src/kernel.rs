@@ -204,7 +204,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         }
         t.active += 1;
         let dist = d2.sqrt();
-        let n = dv / dist;
+        let n = dv * (1.0 / dist);
         let delta = 2.0 * c.radius - dist;
         // JKR normal force (Wada et al. 2007 Eq. 3) with m_n and the glue factor κ.
         let (s_a, _) = jkr::solve(&c.pair, delta);

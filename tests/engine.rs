@@ -198,8 +198,12 @@ series_every = 50
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Forces and torques of a 32-grain block after 5 steps with every effect on, stored to
-/// 1e-12 relative. Regenerate (after a deliberate physics change only) with
+/// Forces and torques of a 32-grain block after 5 steps with every effect on, stored at
+/// full precision and compared to 1e-10 F_c (torques 1e-10 F_c r). Why not 1e-12: the
+/// overlap δ = 2r − d is 1e-4 of the centre distance, so the 1e-16 round-off of the
+/// positions becomes ~1e-12 of δ, and the viscoelastic v_n = Δδ/Δt amplifies that to
+/// ~1e-11 F_c — a reordering of floating-point operations moves the forces by that much.
+/// Regenerate (after a deliberate physics change only) with
 /// `DUSTCAL_BLESS=1 cargo test --release --test engine golden`.
 #[test]
 fn golden_forces_and_torques_of_32_grains() {
@@ -234,7 +238,7 @@ fn golden_forces_and_torques_of_32_grains() {
         for (k, (x, y)) in a.iter().zip(b).enumerate() {
             let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
             assert!(
-                (x - y).abs() <= 1e-12 * scale.max(x.abs()),
+                (x - y).abs() <= 1e-10 * scale,
                 "{key}[{k}]: golden {x:e}, now {y:e}"
             );
         }

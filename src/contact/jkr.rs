@@ -7,8 +7,8 @@ use crate::material::JkrConstants;
 /// iterations suffice everywhere, the pull-off point included).
 pub const MAX_NEWTON_ITERATIONS: u32 = 60;
 /// Relative Newton step below which the iteration stops; quadratic convergence puts the
-/// iterate after such a step at ~1e-14.
-pub const NEWTON_TOLERANCE: f64 = 1e-7;
+/// iterate after such a step at round-off (~1e-16).
+pub const NEWTON_TOLERANCE: f64 = 1e-8;
 
 /// Overlap for a given contact radius, δ/δ₀ = 3α² − 2α^{1/2} with α = a/a₀
 /// (Wada et al. 2007 Eq. 4; md-model §2).
@@ -111,6 +111,17 @@ pub fn solve(c: &JkrConstants, delta: f64) -> (f64, u32) {
     };
     let (w, it) = newton(du, seed);
     (s_c() + w, it)
+}
+
+/// The table alone, linearly interpolated, without a Newton step: s = √(a/a₀) (for the
+/// accuracy-versus-time measurement; the engine always takes the Newton step).
+pub fn solve_table_only(c: &JkrConstants, delta: f64) -> f64 {
+    let du = ((delta + c.delta_c) / c.delta0).max(0.0);
+    let pos = ((du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX)).min(SEED_NODES as f64 - 1e-9);
+    let table = seed_table();
+    let k = pos as usize;
+    let f = pos - k as f64;
+    s_c() + table[k] + f * (table[k + 1] - table[k])
 }
 
 /// The solver without the seed table (the leading-order seed and Newton), kept for the

@@ -30,7 +30,7 @@ pub fn step_rotation(omega: &Vector3<f64>, omega_dot: &Vector3<f64>, dt: f64) ->
 #[inline]
 pub fn apply(m: &Matrix3<f64>, n: &Vector3<f64>) -> Vector3<f64> {
     let v = m * n;
-    v / v.norm()
+    v * (1.0 / v.norm())
 }
 
 /// The Wada et al. 2007 (appendix) factor α = 1/(1 − (n·c)²/|c|²) that compensates for
