@@ -36,8 +36,32 @@ const PAIR_CHUNK: usize = 2048;
 /// Grains per parallel work item.
 const GRAIN_CHUNK: usize = 2048;
 
-/// Time step from a fraction of the sliding period, validated.
+/// The shortest contact period that bounds Δt: the sliding period P_slide, or the normal
+/// period T_n when the sliding spring is made soft (md-model §5.2 assumes sliding is the
+/// fastest mode, which holds for the paper's m_s = 2.5).
+pub fn stability_period(material: &Material) -> f64 {
+    material.sliding_period.min(material.normal_period)
+}
+
+/// Time step from a fraction of the sliding period, validated against 0.05 of the
+/// shortest contact period.
 pub fn time_step(material: &Material, fraction: f64) -> Result<f64, InputError> {
+    if fraction.is_finite()
+        && fraction > 0.0
+        && fraction * material.sliding_period
+            > MAX_DT_FRACTION * stability_period(material) * (1.0 + 1e-12)
+        && material.normal_period < material.sliding_period
+    {
+        return Err(InputError::invalid(
+            "integrator.dt_fraction",
+            format!(
+                "Δt = {fraction} P_slide = {:.3e} s exceeds 0.05 of the normal period T_n = {:.3e} s, which is shorter than P_slide for this material: use dt_fraction ≤ {:.4}",
+                fraction * material.sliding_period,
+                material.normal_period,
+                MAX_DT_FRACTION * material.normal_period / material.sliding_period
+            ),
+        ));
+    }
     if !(fraction.is_finite() && fraction > 0.0) {
         return Err(InputError::invalid(
             "integrator.dt_fraction",
@@ -197,12 +221,12 @@ impl Simulation {
                 InputError::invalid("integrator.dt", "must be a positive time step in s").into(),
             );
         }
-        if dt > MAX_DT_FRACTION * material.sliding_period * (1.0 + 1e-12) {
+        if dt > MAX_DT_FRACTION * stability_period(&material) * (1.0 + 1e-12) {
             return Err(InputError::invalid(
                 "integrator.dt",
                 format!(
-                    "Δt = {dt:e} s exceeds 0.05 P_slide = {:e} s (md-model §5.2)",
-                    MAX_DT_FRACTION * material.sliding_period
+                    "Δt = {dt:e} s exceeds 0.05 of the shortest contact period min(P_slide, T_n) = {:e} s (md-model §5.2)",
+                    stability_period(&material)
                 ),
             )
             .into());

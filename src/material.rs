@@ -202,7 +202,53 @@ pub struct Material {
     pub t_c: f64,
 }
 
+/// Plausible ranges of the user-facing inputs: a value outside is almost certainly given
+/// in other units (e.g. a radius in cm, a modulus in Ba), so it is rejected with a hint.
+const PLAUSIBLE: &[(&str, f64, f64, &str)] = &[
+    (
+        "radius_um",
+        1e-3,
+        1e3,
+        "µm (0.6 for the paper's silicate; a value like 6e-5 is in cm)",
+    ),
+    (
+        "density_g_cm3",
+        0.05,
+        30.0,
+        "g/cm³ (2.65 for silicate; a value like 2650 is in kg/m³)",
+    ),
+    (
+        "surface_energy_mj_m2",
+        1e-3,
+        1e4,
+        "mJ/m² (20 for silicate; a value like 0.02 is in J/m²)",
+    ),
+    (
+        "young_modulus_gpa",
+        1e-6,
+        1e4,
+        "GPa (54 for silicate; a value like 5.4e11 is in Ba, 5.4e10 in Pa)",
+    ),
+    (
+        "crit_rolling_displacement_nm",
+        1e-3,
+        1e3,
+        "nm (2 for silicate; a value like 2e-7 is in cm)",
+    ),
+    ("t_vis_s", 0.0, 1e-6, "s (1.25e-11 for silicate)"),
+];
+
 fn check(field: &str, value: f64, ok: bool, fix: &str) -> Result<(), InputError> {
+    if let Some((_, lo, hi, unit)) = PLAUSIBLE.iter().find(|(f, ..)| *f == field)
+        && value.is_finite()
+        && ok
+        && !(value >= *lo && value <= *hi)
+    {
+        return Err(InputError::invalid(
+            format!("material.{field}"),
+            format!("{value} lies outside the plausible range [{lo}, {hi}]: give it in {unit}"),
+        ));
+    }
     if !value.is_finite() || !ok {
         return Err(InputError::invalid(
             format!("material.{field}"),

@@ -1,0 +1,541 @@
+//! Hard cases of the porous SPH solver (issue 7, part 1; sph-model §4): Σ at φ → φ₁ and
+//! φ → φ₂, tension with and without artificial stress, Courant numbers pushed to
+//! instability, and the compaction freeze. Each asserts an invariant. Heavy variants are
+//! `#[ignore]`d and named `hard_…`:
+//!
+//! ```text
+//! cargo test --release -p dustcal-sph --test hard_cases -- --ignored
+//! ```
+//!
+//! Set `HARD_CASES_VERBOSE=1` to print the measured numbers (see `docs/hard-cases.md`).
+
+use dustcal_calibration::laws;
+use dustcal_sph::diagnostics as dg;
+use dustcal_sph::error::SphError;
+use dustcal_sph::material::{
+    Branch, History, KMode, Material, ShearModel, SironoParams, StrengthModel, StrengthSource,
+    sirono_pressure,
+};
+use dustcal_sph::neighbors::Periodic;
+use dustcal_sph::scene::Scene;
+use dustcal_sph::scenes::{lattice, run};
+use dustcal_sph::sim::{Effects, Numerics, Particles, Sim};
+use nalgebra::Vector3;
+
+fn verbose() -> bool {
+    std::env::var_os("HARD_CASES_VERBOSE").is_some()
+}
+
+macro_rules! report {
+    ($($t:tt)*) => {
+        if verbose() {
+            eprintln!($($t)*);
+        }
+    };
+}
+
+const RHO_S: f64 = 2000.0;
+
+fn sirono_par(k_mode: KMode) -> SironoParams {
+    SironoParams {
+        rho_s: RHO_S,
+        k0_pa: 4.5e3,
+        phi_ref: 0.15,
+        gamma_k: 4.0,
+        k_floor_pa: 0.0,
+        k_mode,
+    }
+}
+
+fn published(model: ShearModel) -> StrengthModel {
+    StrengthModel {
+        source: StrengthSource::Published,
+        model,
+        sigma_cap_pa: 1e7,
+    }
+}
+
+fn sirono(model: ShearModel, k_mode: KMode) -> Material {
+    Material::Sirono {
+        par: sirono_par(k_mode),
+        strengths: Box::new(published(model)),
+    }
+}
+
+/// φ values crowding φ₁ = 0.12 and φ₂ = 0.58 from both sides, plus the far ends.
+fn phi_grid() -> Vec<f64> {
+    let mut v = vec![
+        0.0, 1e-300, 1e-12, 0.01, 0.05, 0.1, 0.3, 0.45, 0.5, 0.55, 0.57,
+    ];
+    for k in 1..=15 {
+        let e = 10f64.powi(-k);
+        v.extend([
+            laws::PHI_1 - e,
+            laws::PHI_1 + e,
+            laws::PHI_2 - e,
+            laws::PHI_2 + e,
+        ]);
+    }
+    v.extend([laws::PHI_1, laws::PHI_2, 0.125, 0.6, 0.74, 0.9, 1.0, 1.5]);
+    v.sort_by(f64::total_cmp);
+    v
+}
+
+// ---------------------------------------------------------------------------------------
+// Σ at φ → φ₁ and φ → φ₂.
+
+#[test]
+fn strengths_near_phi1_and_phi2_are_finite_clamped_and_monotone() {
+    for model in ShearModel::ALL {
+        let st = published(model);
+        let mut last_sigma = 0.0;
+        for phi in phi_grid() {
+            let s = st.at(phi);
+            assert!(
+                s.sigma.is_finite() && s.sigma >= 0.0 && s.sigma <= st.sigma_cap_pa,
+                "{model:?} φ = {phi}: Σ = {}",
+                s.sigma
+            );
+            assert!(
+                s.tensile.is_finite() && s.tensile >= 0.0,
+                "{model:?} φ = {phi}: T = {}",
+                s.tensile
+            );
+            assert!(
+                s.yield_y.is_finite() && s.yield_y >= 0.0,
+                "{model:?} φ = {phi}: Y = {}",
+                s.yield_y
+            );
+            assert!(
+                s.sigma >= last_sigma,
+                "{model:?}: Σ falls at φ = {phi}: {} < {last_sigma}",
+                s.sigma
+            );
+            last_sigma = s.sigma;
+            if phi >= laws::PHI_2 {
+                assert_eq!(
+                    s.sigma, st.sigma_cap_pa,
+                    "{model:?} φ = {phi}: Σ not capped"
+                );
+            }
+        }
+    }
+    // Below φ₁ the raw Güttler law is NaN; the clamped law stays at its floor value.
+    assert!(laws::guttler_pa(0.1, 13e3, 0.58, laws::PHI_1, laws::PHI_2).is_nan());
+    let floor = laws::sigma_sph_pa(0.0);
+    assert!(floor > 0.0 && floor == laws::sigma_sph_pa(laws::PHI_1 - 1e-3));
+    report!(
+        "Σ(0) = {floor} Pa, Σ(φ₂ − 1e-6) = {} Pa",
+        laws::sigma_sph_pa(laws::PHI_2 - 1e-6)
+    );
+}
+
+#[test]
+fn sirono_pressure_and_sound_speed_near_phi1_and_phi2_are_finite_and_elastic() {
+    for k_mode in [KMode::Frozen, KMode::Continuous] {
+        for model in ShearModel::ALL {
+            let mat = sirono(model, k_mode);
+            let par = sirono_par(k_mode);
+            for h0 in [0.15, 0.3, 0.5] {
+                let h = par.fresh(h0 * RHO_S);
+                for phi in phi_grid().into_iter().filter(|&p| p > 0.0) {
+                    let rho = phi * RHO_S;
+                    let r = mat.eval(rho, &h);
+                    let st = published(model).at(phi);
+                    assert!(
+                        r.p.is_finite() && r.c.is_finite() && r.mu.is_finite(),
+                        "φ = {phi}: {r:?}"
+                    );
+                    assert!(
+                        r.p <= st.sigma * (1.0 + 1e-12) && r.p >= -st.tensile * (1.0 + 1e-12),
+                        "{k_mode:?} {model:?} φ = {phi}: p = {} outside [−T, Σ]",
+                        r.p
+                    );
+                    // The signal speed is the elastic c_L = √(5K/3ρ), never Σ-based
+                    // (sph-model §4.1): at most ≈ 38 m/s up to φ₂ for K0 = 4.5 kPa.
+                    let c_l = (5.0 / 3.0 * r.eos.k / rho).sqrt();
+                    assert!((r.c - c_l).abs() <= 1e-12 * c_l, "φ = {phi}: c = {}", r.c);
+                    // (Only where K is K(ρ): a history yielded at a denser φ keeps its stiffer K.)
+                    if phi <= laws::PHI_2 && r.eos.k <= par.k_of_rho(rho) * (1.0 + 1e-12) {
+                        assert!(r.c < 40.0, "φ = {phi}: c = {} m/s", r.c);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A die compaction in a periodic column from φ = 0.5 to 0.575, just below φ₂, and
+/// back: every summary number is finite and the residual φ does not exceed the maximum.
+#[test]
+fn die_compaction_up_to_just_below_phi2_stays_finite() {
+    let text = "format_version = 1\nkind = \"die-compaction\"\ndim = 2\nshear_model = \"A\"\n\
+        [material]\nk0_check = \"off\"\n[numerics]\nkernel = \"wendland-c2\"\ndx_m = 1.0e-4\n\
+        [die]\nwidth_m = 8.0e-4\nheight_m = 1.2e-3\nphi0 = 0.5\npiston_speed_m_s = 0.05\n\
+        phi_target = 0.575\nunload = true\nreport_phi = [0.55, 0.57]\n[output]\nseries_every = 50\n";
+    let sc = Scene::parse(text, "die-near-phi2").unwrap();
+    let res = run(&sc, None).unwrap();
+    report!("die near φ₂: {:?}", res.summary);
+    for (k, v) in &res.summary {
+        if let Some(x) = v.as_f64() {
+            assert!(x.is_finite(), "{k} = {x}");
+        }
+    }
+    let max = res.summary["phi_max_reached"].as_f64().unwrap();
+    assert!((0.575..laws::PHI_2).contains(&max), "φ_max = {max}");
+    if let Some(r) = res.summary.get("residual_phi").and_then(|v| v.as_f64()) {
+        assert!(r <= max, "residual {r} above the maximum {max}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Tension with and without artificial stress.
+
+fn particles(pos: &[Vector3<f64>], rho: f64, dx: f64, h: f64, hist: History) -> Particles {
+    let mut p = Particles::default();
+    for x in pos {
+        p.push(*x, Vector3::zeros(), rho * dx * dx, rho, h, hist);
+    }
+    p.n_free = p.len();
+    p
+}
+
+#[derive(Debug, Default)]
+#[allow(dead_code)] // fields are read through Debug in the reports
+struct TensionReport {
+    artificial_stress: f64,
+    steps: u64,
+    strain: f64,
+    yielded_in_tension: usize,
+    min_p_over_t: f64,
+    min_pair_distance_over_dx: f64,
+    momentum_drift_rel: f64,
+}
+
+/// A free 2D Sirono block (φ = 0.35, model A) stretched along x by an initial velocity
+/// field v_x = ε̇ (x − x_c). Every step: finite state, −T(φ) ≤ p ≤ Σ(φ), momentum kept.
+fn stretch(eps_as: f64, strain_end: f64) -> TensionReport {
+    let dx = 1e-4;
+    let phi = 0.35;
+    let mat = sirono(ShearModel::A, KMode::Continuous);
+    let pos = lattice(2, [0.0; 3], [20.0 * dx, 20.0 * dx, 0.0], dx, |_| true);
+    let rho = phi * RHO_S;
+    let mut p = particles(&pos, rho, dx, 1.3 * dx, mat.fresh(rho));
+    let xc = 10.0 * dx;
+    let rate = 2000.0;
+    for i in 0..p.len() {
+        p.v[i] = Vector3::new(rate * (p.x[i][0] - xc), 0.0, 0.0);
+    }
+    let fx = Effects {
+        artificial_stress: eps_as,
+        as_n: 4,
+        as_dp: dx,
+        ..Effects::default()
+    };
+    let mut sim = Sim::<2>::new(
+        p,
+        vec![],
+        mat.clone(),
+        Periodic::default(),
+        Numerics::default(),
+        fx,
+    );
+    let p0 = dg::momentum(&sim.p);
+    let pscale: f64 = (0..sim.p.len())
+        .map(|i| sim.p.m[i] * sim.p.v[i].norm())
+        .sum();
+    let st = published(ShearModel::A);
+    let mut rep = TensionReport {
+        artificial_stress: eps_as,
+        min_p_over_t: f64::INFINITY,
+        ..Default::default()
+    };
+    while sim.t * rate < strain_end {
+        sim.step().unwrap_or_else(|e| panic!("AS {eps_as}: {e}"));
+        for i in 0..sim.p.len() {
+            let (x, v, r, pr) = (sim.p.x[i], sim.p.v[i], sim.p.rho[i], sim.p.p[i]);
+            assert!(
+                x.iter().chain(v.iter()).all(|c| c.is_finite()) && r.is_finite() && pr.is_finite(),
+                "AS {eps_as}: particle {i} not finite at step {}",
+                sim.steps
+            );
+            let s = st.at(r / RHO_S);
+            assert!(
+                pr >= -s.tensile * (1.0 + 1e-9) && pr <= s.sigma * (1.0 + 1e-9),
+                "AS {eps_as}: step {}: p = {pr} outside [−T, Σ] = [{}, {}]",
+                sim.steps,
+                -s.tensile,
+                s.sigma
+            );
+            rep.min_p_over_t = rep.min_p_over_t.min(pr / s.tensile);
+        }
+    }
+    rep.steps = sim.steps;
+    rep.strain = sim.t * rate;
+    rep.yielded_in_tension = sim.p.hist.iter().filter(|h| h.rho_cm < rho).count();
+    rep.momentum_drift_rel = (dg::momentum(&sim.p) - p0).norm() / pscale;
+    let mut dmin = f64::INFINITY;
+    for i in 0..sim.p.len() {
+        for j in i + 1..sim.p.len() {
+            dmin = dmin.min((sim.p.x[i] - sim.p.x[j]).norm());
+        }
+    }
+    rep.min_pair_distance_over_dx = dmin / dx;
+    rep
+}
+
+#[test]
+fn tension_keeps_p_above_minus_t_with_and_without_artificial_stress() {
+    for eps in [0.0, 0.3] {
+        let r = stretch(eps, 0.15);
+        report!("tension: {r:?}");
+        assert!(r.yielded_in_tension > 0, "no tensile yield: {r:?}");
+        assert!(r.min_p_over_t < -0.99, "p never reached −T: {r:?}");
+        assert!(r.momentum_drift_rel < 1e-10, "{r:?}");
+        assert!(
+            r.min_pair_distance_over_dx > 0.05,
+            "particles collapsed: {r:?}"
+        );
+    }
+}
+
+#[test]
+#[ignore = "heavy variant (a few s): stretched to 60 % strain"]
+fn hard_tension_to_large_strain() {
+    for eps in [0.0, 0.3] {
+        let r = stretch(eps, 0.6);
+        report!("tension 60 %: {r:?}");
+        assert!(r.momentum_drift_rel < 1e-9, "{r:?}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Courant number pushed up to instability.
+
+/// Two elastic disks colliding (K = 1, μ = 0.5, ρ = 1) with the given numerics.
+fn collision(num: Numerics) -> Sim<2> {
+    let (dx, r, gap, v) = (0.05, 0.4, 0.15, 0.2);
+    let mat = Material::Elastic {
+        rho0: 1.0,
+        k: 1.0,
+        mu: 0.5,
+        yield_y: f64::INFINITY,
+    };
+    let mut pos = Vec::new();
+    let mut vel = Vec::new();
+    for s in [-1.0, 1.0] {
+        let c = Vector3::new(s * (r + 0.5 * gap), 0.0, 0.0);
+        for x in lattice(2, [c[0] - r, -r, 0.0], [c[0] + r, r, 0.0], dx, |x| {
+            (x - c).norm() < r
+        }) {
+            pos.push(x);
+            vel.push(Vector3::new(-s * v, 0.0, 0.0));
+        }
+    }
+    let mut p = particles(&pos, 1.0, dx, 1.3 * dx, mat.fresh(1.0));
+    p.v = vel;
+    Sim::<2>::new(p, vec![], mat, Periodic::default(), num, Effects::default())
+}
+
+fn state_finite(sim: &Sim<2>) -> bool {
+    (0..sim.p.len()).all(|i| {
+        sim.p.x[i]
+            .iter()
+            .chain(sim.p.v[i].iter())
+            .all(|c| c.is_finite())
+            && sim.p.rho[i].is_finite()
+            && sim.p.s[i].iter().all(|c| c.is_finite())
+    })
+}
+
+#[derive(Debug)]
+#[allow(dead_code)] // fields are read through Debug in the reports
+enum CourantOutcome {
+    /// Ran all steps; energy relative to the start.
+    Bounded { energy_ratio: f64 },
+    /// Stopped with the time-step error.
+    Stopped { step: u64, message: String },
+}
+
+/// Steps until `t_end`, requiring every Ok step to leave a finite state with bounded
+/// energy, or a clear time-step error.
+fn push_courant(num: Numerics, t_end: f64, max_steps: u64) -> CourantOutcome {
+    let mut sim = collision(num);
+    let e = |sim: &Sim<2>| {
+        let en = dg::energies(&sim.p);
+        en.kinetic + en.internal
+    };
+    let e0 = e(&sim);
+    while sim.t < t_end && sim.steps < max_steps {
+        match sim.step() {
+            Ok(_) => {
+                assert!(
+                    state_finite(&sim),
+                    "cfl {} dt_fixed {:?}: step {} returned Ok with a non-finite state",
+                    num.cfl,
+                    num.dt_fixed,
+                    sim.steps
+                );
+                let ratio = e(&sim) / e0;
+                assert!(
+                    ratio < 1e3,
+                    "cfl {} dt_fixed {:?}: energy ×{ratio:e} at step {} and no error",
+                    num.cfl,
+                    num.dt_fixed,
+                    sim.steps
+                );
+            }
+            Err(err @ SphError::TimeStep { .. }) => {
+                let message = err.to_string();
+                assert!(
+                    message.contains("unstable") && message.contains("cfl"),
+                    "{message}"
+                );
+                return CourantOutcome::Stopped {
+                    step: sim.steps,
+                    message,
+                };
+            }
+            Err(err) => panic!("unexpected error {err}"),
+        }
+    }
+    CourantOutcome::Bounded {
+        energy_ratio: e(&sim) / e0,
+    }
+}
+
+#[test]
+fn courant_number_pushed_up_stops_clearly_or_stays_bounded() {
+    for cfl in [0.3, 1.0, 3.0, 10.0, 100.0] {
+        let num = Numerics {
+            cfl,
+            ..Numerics::default()
+        };
+        let o = push_courant(num, 3.0, 3000);
+        report!("cfl {cfl}: {o:?}");
+    }
+}
+
+/// A fixed Δt far above the CFL limit bypasses the adaptive step: the run must still stop
+/// with a clear error before its state turns non-finite.
+#[test]
+#[ignore = "reason: with numerics.dt_fixed = 20× the CFL step (colliding elastic disks) step 6 returns Ok with NaN positions (only dt itself is checked, never the state) — owner: sph/src/sim.rs (step_impl)"]
+fn fixed_dt_far_above_cfl_stops_before_nan() {
+    // CFL step of the collision: ≈ 0.3 · 0.065 / (1.29 · 2.2) ≈ 7e-3.
+    for factor in [5.0, 20.0, 100.0] {
+        let num = Numerics {
+            dt_fixed: Some(factor * 7e-3),
+            ..Numerics::default()
+        };
+        let o = push_courant(num, 50.0, 3000);
+        report!("dt_fixed {factor}× CFL: {o:?}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Compaction freeze (sph-model §4.1).
+
+/// dΣ/dφ by central differences.
+fn dsigma(phi: f64) -> f64 {
+    let h = 1e-6;
+    (laws::sigma_sph_pa(phi + h) - laws::sigma_sph_pa(phi - h)) / (2.0 * h)
+}
+
+/// φ where the Σ curve becomes steeper than the elastic line through the plastic point:
+/// frozen K: φΣ' = K + Σ; continuous K(ρ) = K0(φ/φ_ref)^γ: φΣ' = K + (1 + γ)Σ.
+fn predicted_freeze(par: &SironoParams) -> f64 {
+    let g = |phi: f64| {
+        let k = par.k_of_rho(phi * par.rho_s);
+        let s = laws::sigma_sph_pa(phi);
+        let extra = match par.k_mode {
+            KMode::Frozen => s,
+            KMode::Continuous => (1.0 + par.gamma_k) * s,
+        };
+        phi * dsigma(phi) - k - extra
+    };
+    let (mut a, mut b) = (0.3, 0.57); // Σ < its cap below 0.57
+    assert!(g(a) < 0.0 && g(b) > 0.0);
+    for _ in 0..100 {
+        let m = 0.5 * (a + b);
+        if g(m) < 0.0 {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    0.5 * (a + b)
+}
+
+#[derive(Debug)]
+#[allow(dead_code)] // fields are read through Debug in the reports
+struct FreezeReport {
+    k_mode: KMode,
+    predicted: f64,
+    last_compaction_phi: f64,
+    phi_res_at_freeze: f64,
+    phi_res_end: f64,
+}
+
+/// Quasi-static monotone loading on the Σ branch from φ = 0.3 up to 0.6 (past φ₂).
+fn load_to_freeze(k_mode: KMode) -> FreezeReport {
+    let par = sirono_par(k_mode);
+    let st = published(ShearModel::A);
+    let rho_start = 0.3 * RHO_S;
+    let k = par.k_of_rho(rho_start);
+    let sig = st.at(0.3).sigma;
+    // Start on the compaction branch at φ = 0.3 (just yielded).
+    let mut h = History {
+        rho0p: rho_start / (1.0 + sig / k),
+        rho_cp: rho_start,
+        rho_cm: rho_start,
+        k,
+    };
+    let mut last = 0.0;
+    let mut res_at_last = 0.0;
+    let n = 300_000;
+    for i in 1..=n {
+        let phi = 0.3 + 0.3 * i as f64 / n as f64;
+        let rho = phi * RHO_S;
+        let s = st.at(phi);
+        let r = sirono_pressure(&par, rho, &h, s.sigma, s.tensile);
+        assert!(
+            r.p.is_finite() && r.p <= s.sigma * (1.0 + 1e-12),
+            "φ = {phi}: {r:?}"
+        );
+        assert!(
+            r.hist.rho0p.is_finite() && r.hist.rho0p <= rho,
+            "φ = {phi}: {r:?}"
+        );
+        if r.branch == Branch::Compaction {
+            last = phi;
+            res_at_last = r.hist.rho0p / RHO_S;
+        }
+        h = r.hist;
+    }
+    FreezeReport {
+        k_mode,
+        predicted: predicted_freeze(&par),
+        last_compaction_phi: last,
+        phi_res_at_freeze: res_at_last,
+        phi_res_end: h.rho0p / RHO_S,
+    }
+}
+
+#[test]
+fn compaction_freezes_where_sigma_outruns_the_elastic_line() {
+    for k_mode in [KMode::Frozen, KMode::Continuous] {
+        let r = load_to_freeze(k_mode);
+        report!("freeze: {r:?}");
+        assert!(
+            (r.last_compaction_phi - r.predicted).abs() < 2e-3,
+            "last compaction at φ = {} vs predicted {}: {r:?}",
+            r.last_compaction_phi,
+            r.predicted
+        );
+        // After the freeze the permanent (zero-pressure) φ no longer grows.
+        assert_eq!(r.phi_res_end, r.phi_res_at_freeze, "{r:?}");
+    }
+    // sph-model §4.1: for K0 = 4.5 kPa, γ = 4 (frozen K) the freeze is at φ ≈ 0.47.
+    let frozen = predicted_freeze(&sirono_par(KMode::Frozen));
+    assert!((frozen - 0.47).abs() < 0.01, "φ_freeze = {frozen}");
+}

@@ -1,0 +1,409 @@
+//! Bounded fuzzing (issue 7, part 2) with proptest: random mutations of valid inputs
+//! must give an error or a value, never a panic. Drives the grain scene parser (plus the
+//! cheap validation behind it), the SPH scene parser and the sample-file reader.
+//! Each property runs a few hundred cases (well under 30 s in release).
+
+use std::path::Path;
+
+use dustcal::engine::time_step;
+use dustcal::io::sample_file::{self, ReadOptions};
+use dustcal::material::Material;
+use dustcal::sample::{ContactState, Provenance, Sample};
+use nalgebra::Vector3;
+use proptest::prelude::*;
+
+const GRAIN_SCENES: [&str; 4] = [
+    include_str!("../scenes/cluster-ledger.toml"),
+    include_str!("../scenes/pair-pulloff.toml"),
+    r#"[scene]
+name = "lattice"
+seed = 3
+[material]
+radius_um = 0.6
+poisson_ratio = 0.17
+[effects]
+rolling = "elastic"
+damping = "none"
+ledger = true
+[effects.glue]
+kappa_max = 2.0
+distance_radii = 8.0
+[integrator]
+dt_fraction = 0.025
+skin_radii = 0.1
+[sample]
+method = "lattice"
+size_um = [3.0, 3.0, 3.0]
+occupancy = 0.8
+[experiment]
+kind = "free"
+steps = 100
+initial_speed_cm_s = 1.0
+[output]
+series_every = 10
+write_sample = true
+"#,
+    r#"[scene]
+name = "rbd"
+[sample]
+method = "rbd"
+footprint_x_um = 10.0
+footprint_z_um = 10.0
+height_um = 5.0
+target_phi = 0.1
+slice_um = [5.0, 3.0, 5.0]
+[experiment]
+kind = "generate"
+"#,
+];
+
+const SPH_SCENES: [&str; 4] = [
+    include_str!("../sph/scenes/die-compaction.toml"),
+    include_str!("../sph/scenes/unconfined-compression.toml"),
+    include_str!("../sph/scenes/brazilian-disk.toml"),
+    include_str!("../sph/scenes/wall-impact.toml"),
+];
+
+/// Replacement values for a number: specials, signs, huge, tiny, wrong types.
+const NUMBERS: [&str; 20] = [
+    "nan",
+    "inf",
+    "-inf",
+    "+nan",
+    "-1",
+    "0",
+    "-0.0",
+    "1e308",
+    "1e999",
+    "-1e-308",
+    "5e-324",
+    "18446744073709551616",
+    "-9223372036854775809",
+    "0.05000001",
+    "1.0e",
+    "\"1.0\"",
+    "true",
+    "[]",
+    "{}",
+    "0x10",
+];
+
+#[derive(Debug, Clone)]
+enum Mutation {
+    DeleteLine(usize),
+    DuplicateLine(usize),
+    SwapLines(usize, usize),
+    InsertBytes(usize, Vec<u8>),
+    /// Replace the k-th number token by a special value or a random float.
+    Number(usize, usize, f64),
+    Truncate(usize),
+}
+
+fn mutation() -> impl Strategy<Value = Mutation> {
+    prop_oneof![
+        any::<usize>().prop_map(Mutation::DeleteLine),
+        any::<usize>().prop_map(Mutation::DuplicateLine),
+        (any::<usize>(), any::<usize>()).prop_map(|(a, b)| Mutation::SwapLines(a, b)),
+        (any::<usize>(), proptest::collection::vec(any::<u8>(), 1..8))
+            .prop_map(|(a, b)| Mutation::InsertBytes(a, b)),
+        (any::<usize>(), any::<usize>(), any::<f64>())
+            .prop_map(|(a, b, c)| Mutation::Number(a, b, c)),
+        (any::<usize>(), any::<f64>()).prop_map(|(a, x)| Mutation::Number(a, usize::MAX, x)),
+        any::<usize>().prop_map(Mutation::Truncate),
+    ]
+}
+
+/// Byte ranges of number-like tokens (digits with sign, point, exponent).
+fn number_spans(text: &[u8]) -> Vec<(usize, usize)> {
+    let mut spans = Vec::new();
+    let mut i = 0;
+    while i < text.len() {
+        let c = text[i];
+        let start_ok = c.is_ascii_digit()
+            || ((c == b'-' || c == b'+') && text.get(i + 1).is_some_and(u8::is_ascii_digit));
+        if start_ok && (i == 0 || !text[i - 1].is_ascii_alphanumeric() && text[i - 1] != b'_') {
+            let s = i;
+            i += 1;
+            while i < text.len()
+                && (text[i].is_ascii_digit()
+                    || matches!(text[i], b'.' | b'e' | b'E' | b'-' | b'+' | b'_'))
+            {
+                i += 1;
+            }
+            spans.push((s, i));
+        } else {
+            i += 1;
+        }
+    }
+    spans
+}
+
+fn apply(text: &[u8], muts: &[Mutation]) -> Vec<u8> {
+    let mut t = text.to_vec();
+    for m in muts {
+        let lines: Vec<Vec<u8>> = t.split(|&b| b == b'\n').map(<[u8]>::to_vec).collect();
+        let n = lines.len().max(1);
+        match m {
+            Mutation::DeleteLine(k) => {
+                let mut l = lines;
+                if !l.is_empty() {
+                    l.remove(k % n);
+                }
+                t = l.join(&b'\n');
+            }
+            Mutation::DuplicateLine(k) => {
+                let mut l = lines;
+                if !l.is_empty() {
+                    let line = l[k % n].clone();
+                    l.insert(k % n, line);
+                }
+                t = l.join(&b'\n');
+            }
+            Mutation::SwapLines(a, b) => {
+                let mut l = lines;
+                if !l.is_empty() {
+                    l.swap(a % n, b % n);
+                }
+                t = l.join(&b'\n');
+            }
+            Mutation::InsertBytes(at, bytes) => {
+                let at = at % (t.len() + 1);
+                t.splice(at..at, bytes.iter().copied());
+            }
+            Mutation::Number(k, which, x) => {
+                let spans = number_spans(&t);
+                if spans.is_empty() {
+                    continue;
+                }
+                let (s, e) = spans[k % spans.len()];
+                let v = if *which < NUMBERS.len() * 4 {
+                    NUMBERS[which % NUMBERS.len()].to_string()
+                } else {
+                    format!("{x:e}")
+                };
+                t.splice(s..e, v.bytes());
+            }
+            Mutation::Truncate(at) => {
+                let at = at % (t.len() + 1);
+                t.truncate(at);
+            }
+        }
+    }
+    t
+}
+
+/// Parses a grain scene and runs the cheap checks a run starts with.
+fn drive_grain_scene(bytes: &[u8]) {
+    let Ok(text) = std::str::from_utf8(bytes) else {
+        return;
+    };
+    let Ok(scene) = dustcal::scene::Scene::parse(text, Path::new("fuzz.toml")) else {
+        return;
+    };
+    let Ok(material) = Material::new(scene.material.clone()) else {
+        return;
+    };
+    let _ = time_step(&material, scene.integrator.dt_fraction);
+    if let Some(spec) = &scene.sample {
+        let _ = spec.validate(&material);
+    }
+}
+
+fn drive_sph_scene(bytes: &[u8]) {
+    let Ok(text) = std::str::from_utf8(bytes) else {
+        return;
+    };
+    let Ok(scene) = dustcal_sph::scene::Scene::parse(text, "fuzz.toml") else {
+        return;
+    };
+    let _ = scene.validate();
+}
+
+fn config(cases: u32) -> ProptestConfig {
+    ProptestConfig {
+        cases,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    }
+}
+
+proptest! {
+    #![proptest_config(config(400))]
+
+    #[test]
+    fn grain_scene_parser_never_panics(
+        which in 0..GRAIN_SCENES.len(),
+        muts in proptest::collection::vec(mutation(), 1..6),
+    ) {
+        let text = apply(GRAIN_SCENES[which].as_bytes(), &muts);
+        drive_grain_scene(&text);
+    }
+
+    #[test]
+    fn sph_scene_parser_never_panics(
+        which in 0..SPH_SCENES.len(),
+        muts in proptest::collection::vec(mutation(), 1..6),
+    ) {
+        let text = apply(SPH_SCENES[which].as_bytes(), &muts);
+        drive_sph_scene(&text);
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Sample reader.
+
+fn sample() -> Sample {
+    let m = Material::silicate();
+    let d = m.equilibrium_distance();
+    let pos: Vec<Vector3<f64>> = (0..12)
+        .map(|k| Vector3::new((k % 3) as f64, ((k / 3) % 2) as f64, (k / 6) as f64) * d)
+        .collect();
+    let mut s = Sample::at_rest(m.params.clone(), pos, Provenance::default());
+    s.detect_contacts(m.radius);
+    s.forces = vec![Vector3::new(1e-3, 0.0, -1e-3); 12];
+    s.torques = vec![Vector3::zeros(); 12];
+    if let Some(c) = s.contacts.first_mut() {
+        *c = ContactState { twist: 0.01, ..*c };
+    }
+    s
+}
+
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    h
+}
+
+/// Start of the payload (after the three lines, the header and its newline).
+fn payload_start(bytes: &[u8]) -> usize {
+    let text = String::from_utf8_lossy(&bytes[..bytes.len().min(4096)]).to_string();
+    let hl: usize = text.lines().nth(2).unwrap()["header_bytes=".len()..]
+        .parse()
+        .unwrap();
+    text.lines().take(3).map(|l| l.len() + 1).sum::<usize>() + hl + 1
+}
+
+/// Re-stamps the payload checksum in the header (same length), so that payload edits
+/// reach the physical checks behind it.
+fn restamp(bytes: &mut [u8], start: usize) {
+    let sum = format!("{:016x}", fnv1a64(&bytes[start..]));
+    let key = b"\"payload_fnv1a64\": \"";
+    if let Some(p) = bytes[..start].windows(key.len()).position(|w| w == key) {
+        let at = p + key.len();
+        bytes[at..at + 16].copy_from_slice(sum.as_bytes());
+    }
+}
+
+#[derive(Debug, Clone)]
+enum ByteMutation {
+    Flip(usize, u8),
+    Set(usize, u8),
+    Truncate(usize),
+    Insert(usize, Vec<u8>),
+    /// Overwrite 8 payload bytes with an f64 (NaN, huge, …) and fix the checksum.
+    PayloadF64(usize, f64),
+    /// Overwrite 4 payload bytes with a u32 (contact ids) and fix the checksum.
+    PayloadU32(usize, u32),
+}
+
+fn byte_mutation() -> impl Strategy<Value = ByteMutation> {
+    let special = prop_oneof![
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        Just(-f64::INFINITY),
+        Just(1e300),
+        Just(0.0),
+        Just(-1e-300),
+        any::<f64>(),
+    ];
+    prop_oneof![
+        (any::<usize>(), any::<u8>()).prop_map(|(a, b)| ByteMutation::Flip(a, b)),
+        (any::<usize>(), any::<u8>()).prop_map(|(a, b)| ByteMutation::Set(a, b)),
+        any::<usize>().prop_map(ByteMutation::Truncate),
+        (
+            any::<usize>(),
+            proptest::collection::vec(any::<u8>(), 1..16)
+        )
+            .prop_map(|(a, b)| ByteMutation::Insert(a, b)),
+        (any::<usize>(), special).prop_map(|(a, x)| ByteMutation::PayloadF64(a, x)),
+        (any::<usize>(), any::<u32>()).prop_map(|(a, x)| ByteMutation::PayloadU32(a, x)),
+    ]
+}
+
+fn mutate_sample(good: &[u8], muts: &[ByteMutation]) -> Vec<u8> {
+    let start = payload_start(good);
+    let mut b = good.to_vec();
+    for m in muts {
+        let n = b.len().max(1);
+        match m {
+            ByteMutation::Flip(at, x) => {
+                if !b.is_empty() {
+                    b[at % n] ^= x | 1;
+                }
+            }
+            ByteMutation::Set(at, x) => {
+                if !b.is_empty() {
+                    b[at % n] = *x;
+                }
+            }
+            ByteMutation::Truncate(at) => b.truncate(at % n),
+            ByteMutation::Insert(at, bytes) => {
+                let at = at % (b.len() + 1);
+                b.splice(at..at, bytes.iter().copied());
+            }
+            ByteMutation::PayloadF64(at, x) => {
+                if b.len() == good.len() {
+                    let k = start + (at % ((b.len() - start) / 8)) * 8;
+                    b[k..k + 8].copy_from_slice(&x.to_le_bytes());
+                    restamp(&mut b, start);
+                }
+            }
+            ByteMutation::PayloadU32(at, x) => {
+                if b.len() == good.len() {
+                    let k = start + (at % ((b.len() - start) / 4)) * 4;
+                    b[k..k + 4].copy_from_slice(&x.to_le_bytes());
+                    restamp(&mut b, start);
+                }
+            }
+        }
+    }
+    b
+}
+
+proptest! {
+    #![proptest_config(config(500))]
+
+    #[test]
+    fn sample_reader_never_panics(muts in proptest::collection::vec(byte_mutation(), 1..5)) {
+        let good = sample_file::encode(&sample());
+        let bytes = mutate_sample(&good, &muts);
+        let p = Path::new("fuzz.dcs");
+        for skip in [false, true] {
+            let opts = ReadOptions { expected_material: None, skip_overlap_check: skip };
+            if let Ok(s) = sample_file::decode(&bytes, p, &opts) {
+                // What the reader accepts must be usable: finite, consistent lengths.
+                prop_assert_eq!(s.velocities.len(), s.len());
+                prop_assert!(s.positions.iter().all(|x| x.iter().all(|c| c.is_finite())));
+            }
+        }
+    }
+}
+
+#[test]
+fn the_unmutated_inputs_are_valid() {
+    for t in GRAIN_SCENES {
+        dustcal::scene::Scene::parse(t, Path::new("x.toml")).unwrap();
+    }
+    for t in SPH_SCENES {
+        dustcal_sph::scene::Scene::parse(t, "x.toml").unwrap();
+    }
+    let good = sample_file::encode(&sample());
+    sample_file::decode(&good, Path::new("x.dcs"), &Default::default()).unwrap();
+    // A payload edit with a re-stamped checksum reaches the physical checks.
+    let bad = mutate_sample(&good, &[ByteMutation::PayloadF64(0, f64::NAN)]);
+    let e = sample_file::decode(&bad, Path::new("x.dcs"), &Default::default()).unwrap_err();
+    assert!(e.to_string().contains("not finite"), "{e}");
+}
