@@ -35,6 +35,30 @@ pub enum SphError {
         /// Step number.
         step: u64,
     },
+    /// The state became non-finite (e.g. a fixed Δt far above the CFL limit).
+    #[error(
+        "particle {particle} has a non-finite state at t = {t:e} s (step {step}): the run is unstable; use the CFL step (remove numerics.dt_fixed) or lower it"
+    )]
+    NonFinite {
+        /// First offending particle.
+        particle: usize,
+        /// Time (s).
+        t: f64,
+        /// Step number.
+        step: u64,
+    },
+    /// A fixed time step exceeds the Courant limit of the current state.
+    #[error(
+        "numerics.dt_fixed = {dt:e} s exceeds the Courant-number-1 limit {limit:e} s at step {step}: the run would be unstable; lower dt_fixed or remove it to use the CFL step"
+    )]
+    FixedDtUnstable {
+        /// The fixed step (s).
+        dt: f64,
+        /// The limit (s).
+        limit: f64,
+        /// Step number.
+        step: u64,
+    },
     /// The material check failed.
     #[error("{0}")]
     Material(String),

@@ -505,11 +505,24 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
     sim.d1.resize(nf, Deriv::default());
     sim.d2.resize(nf, Deriv::default());
     rhs::<D, K, CORR, AS, XS>(&sim.frame, &sim.nl, &par, &mut sim.d1);
+    // Watchdog: a non-finite state or derivative stops the run before NaN spreads
+    // (f64::min below would silently ignore a NaN signal speed).
+    if let Some(a) = (0..nf).find(|&a| {
+        let d = &sim.d1[a];
+        !(d.acc.iter().all(|v| v.is_finite())
+            && d.drho.is_finite()
+            && sim.p.x[a].iter().all(|v| v.is_finite())
+            && sim.p.v[a].iter().all(|v| v.is_finite()))
+    }) {
+        return Err(crate::error::SphError::NonFinite {
+            particle: a,
+            t: sim.t,
+            step: sim.steps,
+        });
+    }
 
     // Time step: CFL on c_L with AV (sph-model §1.9) and the force criterion.
-    let dt = if let Some(dt) = sim.num.dt_fixed {
-        dt
-    } else {
+    let dt_cfl = {
         let mut dt = sim.num.dt_max;
         for a in 0..nf {
             let d = &sim.d1[a];
@@ -523,6 +536,20 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
             }
         }
         dt
+    };
+    let dt = if let Some(dt) = sim.num.dt_fixed {
+        // A fixed step above the Courant-number-1 limit is unstable: stop before NaN.
+        let limit = dt_cfl / sim.num.cfl.max(f64::MIN_POSITIVE);
+        if dt > limit {
+            return Err(crate::error::SphError::FixedDtUnstable {
+                dt,
+                limit,
+                step: sim.steps,
+            });
+        }
+        dt
+    } else {
+        dt_cfl
     };
     if dt.is_nan() || dt < sim.num.dt_min || !dt.is_finite() {
         return Err(crate::error::SphError::TimeStep {
@@ -669,6 +696,17 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
     sim.last.clone_from(&sim.d2);
     sim.t += dt;
     sim.steps += 1;
+    if let Some(a) = (0..nf).find(|&a| {
+        !(sim.p.x[a].iter().all(|v| v.is_finite())
+            && sim.p.v[a].iter().all(|v| v.is_finite())
+            && sim.p.rho[a].is_finite())
+    }) {
+        return Err(crate::error::SphError::NonFinite {
+            particle: a,
+            t: sim.t,
+            step: sim.steps,
+        });
+    }
     Ok(StepInfo { dt, wall_force })
 }
 

@@ -385,10 +385,15 @@ fn push_courant(num: Numerics, t_end: f64, max_steps: u64) -> CourantOutcome {
                     sim.steps
                 );
             }
-            Err(err @ SphError::TimeStep { .. }) => {
+            Err(
+                err @ (SphError::TimeStep { .. }
+                | SphError::NonFinite { .. }
+                | SphError::FixedDtUnstable { .. }),
+            ) => {
                 let message = err.to_string();
                 assert!(
-                    message.contains("unstable") && message.contains("cfl"),
+                    message.contains("unstable")
+                        && (message.contains("cfl") || message.contains("dt_fixed")),
                     "{message}"
                 );
                 return CourantOutcome::Stopped {
@@ -419,7 +424,7 @@ fn courant_number_pushed_up_stops_clearly_or_stays_bounded() {
 /// A fixed Δt far above the CFL limit bypasses the adaptive step: the run must still stop
 /// with a clear error before its state turns non-finite.
 #[test]
-#[ignore = "reason: with numerics.dt_fixed = 20× the CFL step (colliding elastic disks) step 6 returns Ok with NaN positions (only dt itself is checked, never the state) — owner: sph/src/sim.rs (step_impl)"]
+
 fn fixed_dt_far_above_cfl_stops_before_nan() {
     // CFL step of the collision: ≈ 0.3 · 0.065 / (1.29 · 2.2) ≈ 7e-3.
     for factor in [5.0, 20.0, 100.0] {

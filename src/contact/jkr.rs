@@ -117,7 +117,8 @@ pub fn solve(c: &JkrConstants, delta: f64) -> (f64, u32) {
 /// accuracy-versus-time measurement; the engine always takes the Newton step).
 pub fn solve_table_only(c: &JkrConstants, delta: f64) -> f64 {
     let du = ((delta + c.delta_c) / c.delta0).max(0.0);
-    let pos = ((du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX)).min(SEED_NODES as f64 - 1e-9);
+    let pos =
+        ((du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX)).min(SEED_NODES as f64 - 1e-9);
     let table = seed_table();
     let k = pos as usize;
     let f = pos - k as f64;
