@@ -152,6 +152,25 @@ pub fn phi_bulk(sample: &Sample, material: &Material, inset_radii: f64) -> f64 {
     }
 }
 
+/// [`phi_bulk`] of bare centres (e.g. a running simulation's positions) [-].
+pub fn phi_bulk_of(positions: &[Vector3<f64>], material: &Material, inset_radii: f64) -> f64 {
+    match measuring_cuboid(positions, inset_radii * material.radius) {
+        Some(c) => phi_in_cuboid(positions, material, &c),
+        None => 0.0,
+    }
+}
+
+/// Largest pair overlap 2r − d over the stored contacts [cm] (0 without contacts).
+pub fn max_overlap(sample: &Sample, radius: f64) -> f64 {
+    sample
+        .contacts
+        .iter()
+        .map(|c| {
+            2.0 * radius - (sample.positions[c.i as usize] - sample.positions[c.j as usize]).norm()
+        })
+        .fold(0.0, f64::max)
+}
+
 /// Box-wall variant: φ = N V_p / V_box, V_box = bounding box of the grain surfaces.
 pub fn phi_box_walls(sample: &Sample, material: &Material) -> f64 {
     match surface_bounding_box(&sample.positions, material.radius) {

@@ -379,6 +379,68 @@ fn sweep_writes_a_csv_with_units() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+#[test]
+fn phi_nc_file_runs_and_rejects_typos() {
+    let dir = std::env::temp_dir().join(format!("dustcal-phinc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("phi-nc.toml");
+    std::fs::write(
+        &file,
+        "[sweep]\nbam_particles = 300\nmigrations = [\"random\"]\ntrajectories = [\"random-impact\"]\nm_values = [[1.0, 0.0]]\noccupancies = [0.5]\nlattice_size_um = [6.0, 6.0, 6.0]\nrbd = [6.0, 200]\nseeds = [1, 2]\n",
+    )
+    .unwrap();
+    let out = dir.join("out");
+    generate::run_phi_nc(&file, &out, true).unwrap();
+    let csv = std::fs::read_to_string(out.join("phi_nc.csv")).unwrap();
+    assert!(csv.contains("n_c_bulk [-]"));
+    assert_eq!(csv.lines().count(), 2 + 6);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["samples"], 6);
+    // The shipped file parses; a typo is rejected with the file named.
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps/phi-nc.toml");
+    let text = std::fs::read_to_string(shipped).unwrap();
+    let f = generate::PhiNcFile::parse(&text, std::path::Path::new(shipped)).unwrap();
+    assert_eq!(f.sweep, generate::SweepConfig::default());
+    assert!(generate::PhiNcFile::parse("[sweep]\nseed = [1]\n", &file).is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every shipped `scenes/sample-*.toml` parses, is a `generate` scene and validates.
+#[test]
+fn sample_scenes_parse_and_validate() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes");
+    let mut names = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let path = e.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        if !(name.starts_with("sample-") && name.ends_with(".toml")) {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.starts_with('#'), "{name} starts with a comment");
+        let scene = dustcal::scene::Scene::parse(&text, &path).unwrap();
+        assert!(
+            matches!(scene.experiment, dustcal::scene::Experiment::Generate),
+            "{name}"
+        );
+        let m = Material::new(scene.material.clone()).unwrap();
+        scene.sample.as_ref().unwrap().validate(&m).unwrap();
+        names.push(name);
+    }
+    names.sort();
+    for want in [
+        "sample-bam-center.toml",
+        "sample-bam-random.toml",
+        "sample-bam-shortest.toml",
+        "sample-compaction.toml",
+        "sample-lattice.toml",
+        "sample-rbd.toml",
+    ] {
+        assert!(names.iter().any(|n| n == want), "{want} ships");
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
 

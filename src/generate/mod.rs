@@ -5,8 +5,11 @@
 //! = current overlap), leaving no pair closer than d_eq(1 − 1e-9).
 
 pub mod bam;
+pub mod compaction;
 pub mod lattice;
+pub mod phi_nc;
 pub mod rbd;
+pub mod relax;
 pub mod slice;
 
 use std::io::Write;
@@ -21,10 +24,17 @@ use serde::{Deserialize, Serialize};
 pub use bam::{
     BamParams, BamStats, CenterRef, Migration, RandomPick, Trajectory, bam, bam_with_stats,
 };
+pub use compaction::{
+    CompactionMode, CompactionSpec, Expansion, ExpansionParams, PhiMeasure, RelaxSpec,
+    StabiliseParams, TargetReport, compact, expansion, jkr_overlap_at_force, relax_sample,
+    stabilise,
+};
 pub use lattice::{
     CLOSE_PACKED_PHI, LatticeParams, Stacking, lattice, lattice_measuring_cuboid, lattice_phi,
 };
+pub use phi_nc::{PhiNcFile, run_phi_nc};
 pub use rbd::{RbdAmount, RbdParams, rbd, rbd_bulk_cuboid, rbd_with_progress};
+pub use relax::{OnMaxSteps, RelaxDamping, RelaxOutcome, RelaxParams, relax};
 pub use slice::{fragment_labels, largest_fragment, slice_cuboid, subset};
 
 use crate::error::InputError;
@@ -176,6 +186,11 @@ pub enum GeneratorSpec {
     Import { path: PathBuf },
     /// A dustcal sample file (.dcs).
     Load { path: PathBuf },
+    /// Static compaction of a base sample in a box of moving walls, with stabilisation of
+    /// compact targets (md-model §6.4–6.5; [`compaction`]).
+    Compaction(Box<CompactionSpec>),
+    /// Relaxation of a base sample until its kinetic energy is damped away (md-model §6.6).
+    Relax(Box<RelaxSpec>),
 }
 
 impl GeneratorSpec {
@@ -268,6 +283,8 @@ impl GeneratorSpec {
                     _ => Ok(()),
                 }
             }
+            Self::Compaction(c) => c.validate(material),
+            Self::Relax(c) => c.validate(material),
             Self::Import { path } | Self::Load { path } => {
                 if path.as_os_str().is_empty() {
                     Err(InputError::invalid(
@@ -374,6 +391,19 @@ impl GeneratorSpec {
             Self::Load { path } => {
                 return crate::io::sample_file::read_sample(path, Some(&material.params));
             }
+            Self::Compaction(c) => {
+                let base = c.base.build(material, seed, progress)?;
+                compact(c, material, &base, seed, progress)?.0
+            }
+            Self::Relax(c) => {
+                let base = c.base.build(material, seed, progress)?;
+                let (mut s, out) = relax_sample(c, material, &base, progress)?;
+                s.provenance.params = serde_json::json!({
+                    "base": std::mem::take(&mut s.provenance.params),
+                    "relax": out,
+                });
+                s
+            }
         };
         if sample.is_empty() {
             return Err(InputError::invalid(
@@ -458,8 +488,9 @@ pub struct SweepRow {
     pub phi_characteristic: f64,
 }
 
-/// What [`phi_nc_sweep`] maps out.
+/// What [`phi_nc_sweep`] maps out (the `[sweep]` table of a φ–n_c file, [`phi_nc`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SweepConfig {
     pub bam_particles: usize,
     pub migrations: Vec<Migration>,

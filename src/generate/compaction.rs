@@ -1,0 +1,830 @@
+//! Static compaction (md-model §6.4; [P] §3.1), stabilisation of compact samples
+//! (md-model §6.5; [P] §3.1) and the expansion test after unloading ([P] §3.1: samples
+//! above φ ≈ 0.45 expand once the walls are removed).
+//!
+//! Compaction: the base sample (an RBD cake by default) is put into a box of six plane
+//! walls fitted to it (`experiment::box_walls::fit_box`, wall plane = outermost grain
+//! surface + gap). `uniaxial`: only the top wall moves down at the wall speed ([P] §3.1
+//! speaks of "the compacting wall" and of the compaction direction; `main_wall_compactor`
+//! and the CUDA tool do the same); `isotropic`: all six walls move inward
+//! (`main_compactor`). Wall modifiers: compression 1, rolling = sliding = 0.001 on all walls
+//! (md-model §4.6), configurable. At each target φ (ascending) the walls stop, optionally
+//! hold for `hold_steps`, the state is taken as a sample (stabilised when φ exceeds
+//! `stabilisation.above_phi` and `stabilise` is on), optionally written to a file, and the
+//! compaction goes on in the same box (the original re-fits a fresh box at the same place).
+//!
+//! φ of the stop test (`measure`): `bulk` (default) = the project's one definition,
+//! centres in the centre bounding box shrunk by 2r ([`observe::phi_bulk_of`]); `box` =
+//! N V_p / V_interior of the wall box (the original `main_compactor` criterion).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::ProgressBar;
+use nalgebra::Vector3;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::relax::{OnMaxSteps, RelaxOutcome, RelaxParams, relax, relax_keyed};
+use super::{GeneratorSpec, random_unit_vector, software};
+use crate::effects::Effects;
+use crate::engine::{DEFAULT_DT_FRACTION, Simulation, time_step};
+use crate::error::{InputError, RunError};
+use crate::experiment::box_walls::{self, BOTTOM, TOP};
+use crate::material::{CM_PER_NM, Material};
+use crate::observe::{self, DEFAULT_INSET_RADII};
+use crate::sample::{Provenance, Sample};
+use crate::walls::{Wall, WallModifiers};
+
+type V3 = Vector3<f64>;
+
+/// Highest target φ accepted (random close packing ≈ 0.64; the box stops at 4r anyway).
+pub const MAX_TARGET_PHI: f64 = 0.70;
+/// Default wall speed [cm s⁻¹] ([P] §3.1: "a typical speed of the compacting wall is 1 cm/s").
+pub const DEFAULT_WALL_SPEED_CM_S: f64 = 1.0;
+/// Default wall rolling and sliding modifiers of the compaction box (md-model §4.6).
+pub const DEFAULT_WALL_FRICTION: f64 = 0.001;
+/// Stabilise above this φ by default ([P] §3.1: elastic loading above ≈ 0.45).
+pub const DEFAULT_STABILISE_ABOVE_PHI: f64 = 0.45;
+/// Default disturbance amplitude δ_max in radii (md-model §6.5; no default exists in the
+/// original code, §10.11): 0.002 r = 1.2 nm for r = 0.6 µm, of the order of δ_c.
+pub const DEFAULT_DISTURBANCE_RADII: f64 = 0.002;
+/// Default time in the static box with contact damping [s] (md-model §6.5 step 5; §10.11):
+/// ≈ 10⁴ steps of P_slide/40.
+pub const DEFAULT_DAMPING_TIME_S: f64 = 2e-6;
+/// Steps with velocity damping at the end of the stabilisation (md-model §6.5 step 6).
+pub const DEFAULT_FINAL_STEPS: u64 = 8000;
+/// Velocity-damping factor of those steps (md-model §6.5 step 6: 0.999).
+pub const DEFAULT_FINAL_VELOCITY_FACTOR: f64 = 0.999;
+/// Test φ every this many steps during compaction (0.4 pm of wall travel at 1 cm/s).
+pub const CHECK_EVERY: u64 = 20;
+
+/// Which walls move.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CompactionMode {
+    /// Only the top wall moves down (−y); side walls and floor stay.
+    #[default]
+    Uniaxial,
+    /// All six walls move inward along their normals.
+    Isotropic,
+}
+
+/// Which φ the stop test uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PhiMeasure {
+    /// Centres in the centre bounding box shrunk by 2r (the project's φ).
+    #[default]
+    Bulk,
+    /// N V_p / V of the wall-box interior (the original criterion).
+    Box,
+}
+
+/// `[sample.stabilisation]` (md-model §6.5; defaults documented in docs/generators.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StabiliseParams {
+    /// Stabilise only the targets with φ above this.
+    pub above_phi: f64,
+    /// δ_max in radii: grains with > 3 contacts move by U[0, δ_max) along a random direction.
+    pub disturbance_radii: f64,
+    /// Time in the static frictionless adhesive box with contact damping [s].
+    pub damping_time_s: f64,
+    /// Gravity (−y, 981 cm s⁻²) during that time (the original switches it on).
+    pub gravity: bool,
+    /// Steps with velocity damping after a second contact reset.
+    pub final_steps: u64,
+    pub final_velocity_factor: f64,
+    /// Gap between the outermost grain surface and the static box walls, in radii.
+    pub gap_radii: f64,
+}
+
+impl Default for StabiliseParams {
+    fn default() -> Self {
+        Self {
+            above_phi: DEFAULT_STABILISE_ABOVE_PHI,
+            disturbance_radii: DEFAULT_DISTURBANCE_RADII,
+            damping_time_s: DEFAULT_DAMPING_TIME_S,
+            gravity: true,
+            final_steps: DEFAULT_FINAL_STEPS,
+            final_velocity_factor: DEFAULT_FINAL_VELOCITY_FACTOR,
+            gap_radii: box_walls::DEFAULT_GAP_RADII,
+        }
+    }
+}
+
+/// `[sample.expansion]`: how the expansion after unloading is measured.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExpansionParams {
+    /// Free steps without walls, contact damping only (the elastic spring-back).
+    pub free_steps: u64,
+    /// Then relaxed to rest (velocity damping by default; warns at max_steps).
+    pub relax: RelaxParams,
+}
+
+impl Default for ExpansionParams {
+    fn default() -> Self {
+        Self {
+            free_steps: 20_000,
+            relax: RelaxParams {
+                on_max_steps: OnMaxSteps::Warn,
+                max_steps: 50_000,
+                ..RelaxParams::default()
+            },
+        }
+    }
+}
+
+fn default_speed() -> f64 {
+    DEFAULT_WALL_SPEED_CM_S
+}
+fn default_friction() -> f64 {
+    DEFAULT_WALL_FRICTION
+}
+fn one() -> f64 {
+    1.0
+}
+fn yes() -> bool {
+    true
+}
+fn default_gap() -> f64 {
+    box_walls::DEFAULT_GAP_RADII
+}
+fn default_dt_fraction() -> f64 {
+    DEFAULT_DT_FRACTION
+}
+fn prep_effects() -> Effects {
+    Effects::default()
+}
+
+/// `[sample] method = "compaction"` (TOML keys = field names).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CompactionSpec {
+    /// The sample to compact (`[sample.base]`, e.g. `method = "rbd"`).
+    pub base: GeneratorSpec,
+    #[serde(default)]
+    pub mode: CompactionMode,
+    #[serde(default = "default_speed")]
+    pub wall_speed_cm_s: f64,
+    /// Target filling factors, reached in ascending order; the last one is the sample built.
+    pub targets_phi: Vec<f64>,
+    #[serde(default)]
+    pub measure: PhiMeasure,
+    /// Rolling and sliding modifiers of all compaction walls (md-model §4.6: 0.001).
+    #[serde(default = "default_friction")]
+    pub wall_rolling: f64,
+    #[serde(default = "default_friction")]
+    pub wall_sliding: f64,
+    #[serde(default = "one")]
+    pub wall_twisting: f64,
+    #[serde(default = "one")]
+    pub wall_compression: f64,
+    /// Gap between outermost grain surface and the fitted walls, in radii.
+    #[serde(default = "default_gap")]
+    pub gap_radii: f64,
+    /// Steps with the walls at rest at each target before the sample is taken.
+    #[serde(default)]
+    pub hold_steps: u64,
+    /// Stabilise targets above `stabilisation.above_phi` (md-model §6.5).
+    #[serde(default = "yes")]
+    pub stabilise: bool,
+    #[serde(default)]
+    pub stabilisation: StabiliseParams,
+    /// Measure the expansion after unloading of every target (and of its stabilised form).
+    #[serde(default)]
+    pub measure_expansion: bool,
+    #[serde(default)]
+    pub expansion: ExpansionParams,
+    /// Write each target's sample to `{save_prefix}phi{φ:.3}.dcs` and a table
+    /// `{save_prefix}targets.csv` (relative paths: from the working directory).
+    #[serde(default)]
+    pub save_prefix: Option<PathBuf>,
+    /// Δt as a fraction of P_slide for the preparation runs.
+    #[serde(default = "default_dt_fraction")]
+    pub dt_fraction: f64,
+    /// Effects of the preparation runs (default: the paper's model, no gravity).
+    #[serde(default = "prep_effects")]
+    pub effects: Effects,
+}
+
+/// `[sample] method = "relax"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RelaxSpec {
+    pub base: GeneratorSpec,
+    #[serde(default)]
+    pub relax: RelaxParams,
+    #[serde(default = "default_dt_fraction")]
+    pub dt_fraction: f64,
+    #[serde(default = "prep_effects")]
+    pub effects: Effects,
+}
+
+fn modifier(key: &str, v: f64) -> Result<(), InputError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(InputError::invalid(
+            format!("sample.{key}"),
+            format!(
+                "{v} is not allowed: give a non-negative wall modifier (compaction default 0.001)"
+            ),
+        ))
+    }
+}
+
+impl CompactionSpec {
+    pub fn validate(&self, material: &Material) -> Result<(), InputError> {
+        self.base.validate(material)?;
+        super::check_positive(
+            "wall_speed_cm_s",
+            self.wall_speed_cm_s,
+            "give the wall speed in cm/s ([P]: 1 cm/s)",
+        )?;
+        if self.targets_phi.is_empty() {
+            return Err(InputError::invalid(
+                "sample.targets_phi",
+                "give at least one target filling factor, e.g. targets_phi = [0.3, 0.4]",
+            ));
+        }
+        for &t in &self.targets_phi {
+            if !(t > 0.0 && t <= MAX_TARGET_PHI) {
+                return Err(InputError::invalid(
+                    "sample.targets_phi",
+                    format!("{t} is not reachable: give targets in (0, {MAX_TARGET_PHI}]"),
+                ));
+            }
+        }
+        for (k, v) in [
+            ("wall_rolling", self.wall_rolling),
+            ("wall_sliding", self.wall_sliding),
+            ("wall_twisting", self.wall_twisting),
+            ("wall_compression", self.wall_compression),
+            ("gap_radii", self.gap_radii),
+        ] {
+            modifier(k, v)?;
+        }
+        let s = &self.stabilisation;
+        modifier("stabilisation.disturbance_radii", s.disturbance_radii)?;
+        modifier("stabilisation.damping_time_s", s.damping_time_s)?;
+        modifier("stabilisation.gap_radii", s.gap_radii)?;
+        if !(s.final_velocity_factor > 0.0 && s.final_velocity_factor <= 1.0) {
+            return Err(InputError::invalid(
+                "sample.stabilisation.final_velocity_factor",
+                "give a damping factor in (0, 1] (md-model §6.5: 0.999)",
+            ));
+        }
+        self.expansion.relax.validate("sample.expansion.relax")?;
+        self.effects.validate()?;
+        time_step(material, self.dt_fraction).map(|_| ())
+    }
+
+    fn modifiers(&self) -> WallModifiers {
+        WallModifiers {
+            compression: self.wall_compression,
+            rolling: self.wall_rolling,
+            sliding: self.wall_sliding,
+            twisting: self.wall_twisting,
+        }
+    }
+}
+
+impl RelaxSpec {
+    pub fn validate(&self, material: &Material) -> Result<(), InputError> {
+        self.base.validate(material)?;
+        self.relax.validate("sample.relax")?;
+        self.effects.validate()?;
+        time_step(material, self.dt_fraction).map(|_| ())
+    }
+}
+
+/// Engine errors of a preparation run as input errors of the `[sample]` table.
+pub(crate) fn as_input(e: RunError) -> InputError {
+    match e {
+        RunError::Input(i) => i,
+        RunError::Unstable { step, message } => InputError::invalid(
+            "sample",
+            format!(
+                "the preparation run became unstable at step {step}: {message} (lower dt_fraction)"
+            ),
+        ),
+        RunError::Io { path, source } => InputError::file(path, source.to_string()),
+    }
+}
+
+/// JKR overlap at a repulsive normal force `f` ≥ 0 [dyn] for the pair constants [cm]:
+/// F/F_c = 4[(a/a₀)³ − (a/a₀)^{3/2}], δ/δ₀ = 3(a/a₀)² − 2(a/a₀)^{1/2} (Johnson et al. 1971;
+/// Wada et al. 2007 Eqs. 4–5), solved for a ≥ a₀ by bisection.
+pub fn jkr_overlap_at_force(material: &Material, f: f64) -> f64 {
+    let p = &material.pair;
+    let target = f.max(0.0) / (4.0 * p.f_c * material.normal_modifier.max(f64::MIN_POSITIVE));
+    let g = |x: f64| x * x * x - x.powf(1.5);
+    let (mut lo, mut hi) = (1.0, 2.0);
+    while g(hi) < target {
+        hi *= 2.0;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if g(mid) < target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let x = 0.5 * (lo + hi);
+    p.delta0 * (3.0 * x * x - 2.0 * x.sqrt())
+}
+
+/// What one target reached (one row of `{save_prefix}targets.csv`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TargetReport {
+    pub target_phi: f64,
+    /// φ of the stop measure when reached (with the walls in place) [-].
+    pub phi_reached: f64,
+    pub phi_bulk: f64,
+    pub phi_box: f64,
+    /// Coordination number of the whole sample at the target [-].
+    pub n_c: f64,
+    /// Largest normal pressure on any wall at the target [Pa].
+    pub max_wall_pressure_pa: f64,
+    /// Largest normal force on any wall at the target [dyn].
+    pub max_wall_force_dyn: f64,
+    /// Largest pair overlap at the target [cm].
+    pub max_overlap_cm: f64,
+    /// Compaction steps up to this target (holds included).
+    pub steps: u64,
+    /// Whether the sample taken was stabilised.
+    pub stabilised: bool,
+    /// n_c and largest overlap of the sample taken (after stabilisation if any).
+    pub n_c_final: f64,
+    pub max_overlap_final_cm: f64,
+    pub expansion_raw: Option<Expansion>,
+    pub expansion_stabilised: Option<Expansion>,
+    pub file: Option<PathBuf>,
+}
+
+/// Expansion after unloading.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Expansion {
+    pub phi_bulk_before: f64,
+    pub phi_bulk_after: f64,
+    /// φ afterwards in the measuring cuboid of the loaded sample, fixed in space (robust
+    /// to single grains flying off) [-].
+    pub phi_fixed_after: f64,
+    /// Volume of the grain-surface bounding box after / before [-].
+    pub volume_ratio: f64,
+    /// Its y extent after / before [-].
+    pub height_ratio: f64,
+    pub steps: u64,
+    pub relaxed: bool,
+}
+
+impl Expansion {
+    /// Relative volume expansion V_after/V_before − 1 [-].
+    pub fn volume_expansion(&self) -> f64 {
+        self.volume_ratio - 1.0
+    }
+}
+
+fn box_size(walls: &[Wall]) -> V3 {
+    box_walls::interior(walls, (0.0, 0.0))
+}
+
+/// Sets every wall's modifiers.
+fn with_modifiers(mut walls: Vec<Wall>, m: WallModifiers) -> Vec<Wall> {
+    for w in &mut walls {
+        w.modifiers = m;
+    }
+    walls
+}
+
+/// A copy of the simulation's state as a sample at rest-of-walls: forces and torques
+/// cleared (they included the walls), so a new simulation recomputes them.
+fn snapshot(sim: &Simulation, provenance: Provenance) -> Sample {
+    let mut s = sim.to_sample(provenance);
+    s.forces.clear();
+    s.torques.clear();
+    s
+}
+
+fn prov(seed: u64, params: serde_json::Value) -> Provenance {
+    Provenance {
+        generator: "compaction".into(),
+        seed,
+        params,
+        software: software(),
+    }
+}
+
+/// Stabilises a compact sample (md-model §6.5): contacts reset, grains with > 3 contacts
+/// disturbed by U[0, δ_max) along isotropic directions, contacts re-detected; then
+/// `damping_time_s` in a static six-wall box with frictionless adhesive walls (compression
+/// 1, rolling = sliding = 0) under contact damping (gravity per `p.gravity`); contacts reset
+/// again; `final_steps` with velocity damping. Velocities start at zero.
+pub fn stabilise(
+    sample: &Sample,
+    material: &Material,
+    effects: Effects,
+    dt: f64,
+    p: &StabiliseParams,
+    seed: u64,
+    progress: Option<&ProgressBar>,
+) -> Result<Sample, RunError> {
+    let r = material.radius;
+    let mut s = sample.clone();
+    s.forces.clear();
+    s.torques.clear();
+    s.velocities.iter_mut().for_each(|v| *v = V3::zeros());
+    s.angular_velocities
+        .iter_mut()
+        .for_each(|v| *v = V3::zeros());
+    s.detect_contacts(r);
+    let counts = observe::contact_counts(&s);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let dmax = p.disturbance_radii * r;
+    if dmax > 0.0 {
+        for (k, x) in s.positions.iter_mut().enumerate() {
+            if counts[k] > 3 {
+                let d: f64 = rng.random_range(0.0..dmax);
+                *x += d * random_unit_vector(&mut rng);
+            }
+        }
+    }
+    s.detect_contacts(r);
+    let eff = Effects {
+        gravity: p.gravity,
+        ..effects
+    };
+    let mut sim = Simulation::new(material.clone(), eff, dt, &s)?;
+    let frictionless = WallModifiers {
+        compression: 1.0,
+        rolling: 0.0,
+        sliding: 0.0,
+        twisting: 1.0,
+    };
+    let bx = box_walls::fit_box(&sim.pos, material, p.gap_radii, true, frictionless)?;
+    sim.set_walls(with_modifiers(bx.walls, frictionless))?;
+    let steps = (p.damping_time_s / dt).ceil() as u64;
+    for k in 0..steps {
+        sim.step()?;
+        if let Some(pb) = progress
+            && k.is_multiple_of(1000)
+        {
+            pb.set_message(format!("stabilising: damping step {k}/{steps}"));
+            pb.tick();
+        }
+    }
+    sim.reset_contacts()?;
+    sim.effects.gravity = false;
+    sim.velocity_damping = Some(p.final_velocity_factor);
+    for _ in 0..p.final_steps {
+        sim.step()?;
+    }
+    // The box is gone with the sample: forces are recomputed by whoever resumes it.
+    Ok(snapshot(&sim, sample.provenance.clone()))
+}
+
+/// Expansion of a sample once its walls are gone (see [`ExpansionParams`]).
+pub fn expansion(
+    sample: &Sample,
+    material: &Material,
+    effects: Effects,
+    dt: f64,
+    p: &ExpansionParams,
+    progress: Option<&ProgressBar>,
+) -> Result<Expansion, RunError> {
+    let r = material.radius;
+    let mut s = sample.clone();
+    s.forces.clear();
+    s.torques.clear();
+    // Start at rest: only the stored elastic energy drives the expansion.
+    s.velocities.iter_mut().for_each(|v| *v = V3::zeros());
+    s.angular_velocities
+        .iter_mut()
+        .for_each(|v| *v = V3::zeros());
+    let before_box = observe::surface_bounding_box(&s.positions, r);
+    let phi_before = observe::phi_bulk(&s, material, DEFAULT_INSET_RADII);
+    let fixed = observe::measuring_cuboid(&s.positions, DEFAULT_INSET_RADII * r);
+    let mut sim = Simulation::new(material.clone(), effects, dt, &s)?;
+    for _ in 0..p.free_steps {
+        sim.step()?;
+    }
+    let RelaxOutcome {
+        steps, converged, ..
+    } = relax_keyed(&mut sim, &p.relax, "sample.expansion.relax", progress)?;
+    let after_box = observe::surface_bounding_box(&sim.pos, r);
+    let phi_after = observe::phi_bulk_of(&sim.pos, material, DEFAULT_INSET_RADII);
+    let phi_fixed_after =
+        fixed.map_or(f64::NAN, |c| observe::phi_in_cuboid(&sim.pos, material, &c));
+    let (vr, hr) = match (before_box, after_box) {
+        (Some(b), Some(a)) if b.volume() > 0.0 => {
+            (a.volume() / b.volume(), a.size().y / b.size().y)
+        }
+        _ => (f64::NAN, f64::NAN),
+    };
+    Ok(Expansion {
+        phi_bulk_before: phi_before,
+        phi_bulk_after: phi_after,
+        phi_fixed_after,
+        volume_ratio: vr,
+        height_ratio: hr,
+        steps: p.free_steps + steps,
+        relaxed: converged,
+    })
+}
+
+/// The compaction's current φ by `measure`.
+fn phi_now(sim: &Simulation, material: &Material, measure: PhiMeasure) -> f64 {
+    match measure {
+        PhiMeasure::Bulk => observe::phi_bulk_of(&sim.pos, material, DEFAULT_INSET_RADII),
+        PhiMeasure::Box => box_walls::phi_box(sim.len(), material, &box_size(&sim.walls)),
+    }
+}
+
+/// Area of the face of wall `k` in the box of interior `size` [cm²].
+fn face_area(k: usize, size: &V3) -> f64 {
+    match k {
+        BOTTOM | TOP => size.x * size.z,
+        2 | 3 => size.y * size.z,
+        _ => size.x * size.y,
+    }
+}
+
+/// Compacts `base` (see the module docs); returns the last target's sample and the reports
+/// of every target.
+pub fn compact(
+    spec: &CompactionSpec,
+    material: &Material,
+    base: &Sample,
+    seed: u64,
+    progress: Option<&ProgressBar>,
+) -> Result<(Sample, Vec<TargetReport>), InputError> {
+    spec.validate(material)?;
+    compact_inner(spec, material, base, seed, progress).map_err(as_input)
+}
+
+fn compact_inner(
+    spec: &CompactionSpec,
+    material: &Material,
+    base: &Sample,
+    seed: u64,
+    progress: Option<&ProgressBar>,
+) -> Result<(Sample, Vec<TargetReport>), RunError> {
+    let t0 = Instant::now();
+    let r = material.radius;
+    let dt = time_step(material, spec.dt_fraction)?;
+    let mut start = base.clone();
+    start.forces.clear();
+    start.torques.clear();
+    let mut sim = Simulation::new(material.clone(), spec.effects, dt, &start)?;
+    let bx = box_walls::fit_box(&sim.pos, material, spec.gap_radii, true, spec.modifiers())?;
+    sim.set_walls(with_modifiers(bx.walls, spec.modifiers()))?;
+    let speed = spec.wall_speed_cm_s;
+    let set_motion = |sim: &mut Simulation, on: bool| {
+        for (k, w) in sim.walls.iter_mut().enumerate() {
+            w.velocity = match (on, spec.mode) {
+                (false, _) => V3::zeros(),
+                (true, CompactionMode::Uniaxial) if k == TOP => V3::new(0.0, -speed, 0.0),
+                (true, CompactionMode::Uniaxial) => V3::zeros(),
+                (true, CompactionMode::Isotropic) => speed * w.normal,
+            };
+        }
+    };
+    let mut targets = spec.targets_phi.clone();
+    targets.sort_by(f64::total_cmp);
+    let size0 = box_size(&sim.walls);
+    let phi0_box = box_walls::phi_box(sim.len(), material, &size0);
+    // Rough number of steps to the last target from the box φ (progress bar only).
+    let last = *targets.last().expect("validated");
+    let travel = match spec.mode {
+        CompactionMode::Uniaxial => size0.y * (1.0 - phi0_box / last).max(0.0),
+        CompactionMode::Isotropic => 0.5 * size0.min() * (1.0 - (phi0_box / last).cbrt()).max(0.0),
+    };
+    if let Some(pb) = progress {
+        pb.set_length((travel / (speed * dt)).ceil() as u64);
+    }
+    let mut reports = Vec::new();
+    let mut result = None;
+    set_motion(&mut sim, true);
+    for (ti, &target) in targets.iter().enumerate() {
+        loop {
+            let size = box_size(&sim.walls);
+            if size.min() < 4.0 * r {
+                return Err(InputError::invalid(
+                    "sample.targets_phi",
+                    format!(
+                        "the box is thinner than 4 r (md-model §6.4 stop) at φ = {:.4} before target {target} was reached: give a lower target or a thicker base sample",
+                        phi_now(&sim, material, spec.measure)
+                    ),
+                )
+                .into());
+            }
+            if sim.steps.is_multiple_of(CHECK_EVERY) {
+                let phi = phi_now(&sim, material, spec.measure);
+                if phi >= target {
+                    break;
+                }
+                if let Some(pb) = progress
+                    && sim.steps.is_multiple_of(50 * CHECK_EVERY)
+                {
+                    pb.set_position(sim.steps);
+                    pb.set_message(format!(
+                        "compaction: φ = {phi:.4} → {target} ({} grains)",
+                        sim.len()
+                    ));
+                }
+            }
+            sim.step()?;
+        }
+        let phi_reached = phi_now(&sim, material, spec.measure);
+        set_motion(&mut sim, false);
+        for _ in 0..spec.hold_steps {
+            sim.step()?;
+        }
+        let size = box_size(&sim.walls);
+        let (mut max_p, mut max_f) = (0.0f64, 0.0f64);
+        for (k, w) in sim.walls.iter().enumerate() {
+            max_p = max_p.max(w.normal_pressure_pa(face_area(k, &size)));
+            max_f = max_f.max(-w.force.dot(&w.normal));
+        }
+        let phi_bulk = observe::phi_bulk_of(&sim.pos, material, DEFAULT_INSET_RADII);
+        let phi_box = box_walls::phi_box(sim.len(), material, &size);
+        let params = serde_json::json!({
+            "target_phi": target,
+            "phi_reached": phi_reached,
+            "phi_bulk_loaded": phi_bulk,
+            "phi_box_loaded": phi_box,
+            "max_wall_pressure_pa": max_p,
+            "mode": spec.mode,
+            "wall_speed_cm_s": speed,
+            "compaction_steps": sim.steps,
+        });
+        let raw = snapshot(&sim, prov(seed, params));
+        let max_overlap = observe::max_overlap(&raw, r);
+        let n_c = raw.coordination_number();
+        let stabilised = spec.stabilise && target > spec.stabilisation.above_phi;
+        let stab_seed = seed ^ 0x57ab_1115_e000_0000 ^ ti as u64;
+        let product = if stabilised {
+            stabilise(
+                &raw,
+                material,
+                spec.effects,
+                dt,
+                &spec.stabilisation,
+                stab_seed,
+                progress,
+            )?
+        } else {
+            raw.clone()
+        };
+        let (expansion_raw, expansion_stabilised) = if spec.measure_expansion {
+            let e_raw = expansion(&raw, material, spec.effects, dt, &spec.expansion, progress)?;
+            let e_stab = if stabilised {
+                Some(expansion(
+                    &product,
+                    material,
+                    spec.effects,
+                    dt,
+                    &spec.expansion,
+                    progress,
+                )?)
+            } else {
+                None
+            };
+            (Some(e_raw), e_stab)
+        } else {
+            (None, None)
+        };
+        let file = match &spec.save_prefix {
+            Some(prefix) => {
+                let path = PathBuf::from(format!("{}phi{target:.3}.dcs", prefix.display()));
+                if let Some(dir) = path.parent()
+                    && !dir.as_os_str().is_empty()
+                {
+                    std::fs::create_dir_all(dir).map_err(|e| RunError::Io {
+                        path: dir.to_path_buf(),
+                        source: e,
+                    })?;
+                }
+                crate::io::sample_file::write_sample(&path, &product)?;
+                Some(path)
+            }
+            None => None,
+        };
+        reports.push(TargetReport {
+            target_phi: target,
+            phi_reached,
+            phi_bulk,
+            phi_box,
+            n_c,
+            max_wall_pressure_pa: max_p,
+            max_wall_force_dyn: max_f,
+            max_overlap_cm: max_overlap,
+            steps: sim.steps,
+            stabilised,
+            n_c_final: product.coordination_number(),
+            max_overlap_final_cm: observe::max_overlap(&product, r),
+            expansion_raw,
+            expansion_stabilised,
+            file,
+        });
+        result = Some(product);
+        set_motion(&mut sim, true);
+    }
+    if let Some(prefix) = &spec.save_prefix {
+        write_targets_csv(
+            &PathBuf::from(format!("{}targets.csv", prefix.display())),
+            &reports,
+            material,
+        )?;
+    }
+    let mut sample = result.expect("at least one target");
+    sample.provenance.params = serde_json::json!({
+        "targets": reports,
+        "phi_box_start": phi0_box,
+        "wall_seconds": t0.elapsed().as_secs_f64(),
+    });
+    Ok((sample, reports))
+}
+
+fn write_targets_csv(
+    path: &Path,
+    reports: &[TargetReport],
+    material: &Material,
+) -> Result<(), RunError> {
+    let mut out = Vec::new();
+    let nm = |x: f64| x / CM_PER_NM;
+    let _ = writeln!(
+        out,
+        "# static compaction targets (dustcal {}); phi_reached by the stop measure with the walls in place; expansion = surface bounding-box volume after/before - 1 once the walls are removed; delta0 = {:.4} nm",
+        env!("CARGO_PKG_VERSION"),
+        nm(material.pair.delta0)
+    );
+    let _ = writeln!(
+        out,
+        "target_phi [-],phi_reached [-],phi_bulk [-],phi_box [-],n_c [-],max_wall_pressure [Pa],max_overlap [nm],steps [-],stabilised [-],n_c_final [-],max_overlap_final [nm],expansion_raw [-],phi_fixed_after_raw [-],expansion_stabilised [-],phi_fixed_after_stabilised [-],file"
+    );
+    let e = |x: &Option<Expansion>| {
+        x.map_or((f64::NAN, f64::NAN), |e| {
+            (e.volume_expansion(), e.phi_fixed_after)
+        })
+    };
+    for t in reports {
+        let (er, pr) = e(&t.expansion_raw);
+        let (es, ps) = e(&t.expansion_stabilised);
+        let _ = writeln!(
+            out,
+            "{},{:.6},{:.6},{:.6},{:.4},{:.4e},{:.4},{},{},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{}",
+            t.target_phi,
+            t.phi_reached,
+            t.phi_bulk,
+            t.phi_box,
+            t.n_c,
+            t.max_wall_pressure_pa,
+            nm(t.max_overlap_cm),
+            t.steps,
+            t.stabilised,
+            t.n_c_final,
+            nm(t.max_overlap_final_cm),
+            er,
+            pr,
+            es,
+            ps,
+            t.file
+                .as_ref()
+                .map_or(String::new(), |f| f.display().to_string())
+        );
+    }
+    crate::io::atomic::write_atomic(path, &out).map_err(|e| RunError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })
+}
+
+/// Relaxes `base` per `spec` (see [`super::relax`]); the sample comes back at rest-of-
+/// forces (forces cleared) with its relaxation outcome.
+pub fn relax_sample(
+    spec: &RelaxSpec,
+    material: &Material,
+    base: &Sample,
+    progress: Option<&ProgressBar>,
+) -> Result<(Sample, RelaxOutcome), InputError> {
+    spec.validate(material)?;
+    (|| -> Result<(Sample, RelaxOutcome), RunError> {
+        let dt = time_step(material, spec.dt_fraction)?;
+        let mut s = base.clone();
+        s.forces.clear();
+        s.torques.clear();
+        let mut sim = Simulation::new(material.clone(), spec.effects, dt, &s)?;
+        let out = relax(&mut sim, &spec.relax, progress)?;
+        let mut p = base.provenance.clone();
+        p.generator = format!("{}+relax", p.generator);
+        Ok((snapshot(&sim, p), out))
+    })()
+    .map_err(as_input)
+}
