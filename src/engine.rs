@@ -192,6 +192,8 @@ pub struct Simulation {
     rot: Vec<Matrix3<f64>>,
     /// Grains whose velocity is prescribed (they ignore forces and do not rotate).
     kinematic: Vec<bool>,
+    /// Indices of the prescribed grains (sorted).
+    kinematic_list: Vec<usize>,
     pub walls: Vec<Wall>,
     pairs: PairList,
     wall_list: WallList,
@@ -281,6 +283,7 @@ impl Simulation {
             torque_new: vec![V3::zeros(); n],
             rot: Vec::new(),
             kinematic: vec![false; n],
+            kinematic_list: Vec::new(),
             walls: Vec::new(),
             pairs: PairList::from_contacts(n, &sample.contacts, layout),
             wall_list: WallList::default(),
@@ -331,7 +334,11 @@ impl Simulation {
     /// Prescribes the velocity and angular velocity of grain `k` (it then ignores the
     /// forces and torques on it, which are still recorded).
     pub fn prescribe(&mut self, k: usize, velocity: V3, omega: V3) {
-        self.kinematic[k] = true;
+        if !self.kinematic[k] {
+            self.kinematic[k] = true;
+            let at = self.kinematic_list.partition_point(|&g| g < k);
+            self.kinematic_list.insert(at, k);
+        }
         self.vel[k] = velocity;
         self.omega[k] = omega;
     }
@@ -519,7 +526,7 @@ impl Simulation {
         let (omega, torque): (&[V3], &[V3]) = if frozen {
             zeros = vec![V3::zeros(); self.len()];
             (&zeros, &zeros)
-        } else if self.kinematic.iter().any(|&k| k) {
+        } else if !self.kinematic_list.is_empty() {
             // Prescribed grains do not accelerate: their ω̇ is zero.
             masked = self
                 .torque
@@ -704,9 +711,10 @@ impl Simulation {
             .iter()
             .map(|w| w.force_on_grains.dot(&w.velocity))
             .sum();
-        let grains: f64 = (0..self.len())
-            .filter(|&k| self.kinematic[k])
-            .map(|k| self.force[k].dot(&self.vel[k]) + self.torque[k].dot(&self.omega[k]))
+        let grains: f64 = self
+            .kinematic_list
+            .iter()
+            .map(|&k| self.force[k].dot(&self.vel[k]) + self.torque[k].dot(&self.omega[k]))
             .sum();
         walls + grains
     }
