@@ -3,7 +3,8 @@
 //! interpolation, no Newton step). Prints the largest force error of each relative to
 //! F_c over δ ∈ [−δ_c, 3δ₀], then times 10⁴ solves. Run: `cargo bench --bench jkr`.
 
-use criterion::{Criterion, black_box, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
 use dustcal::contact::jkr;
 use dustcal::material::Material;
 

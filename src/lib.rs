@@ -2,16 +2,16 @@
 //! grains (JKR adhesion with rolling, sliding and twisting resistance; Dominik & Tielens
 //! 1997, Wada et al. 2007, Seizinger et al. 2012), its sample generators and experiments.
 
-pub mod error;
-pub mod material;
-pub mod neighbors;
-pub mod sample;
 pub mod contact;
 pub mod contacts;
 pub mod effects;
 pub mod engine;
+pub mod error;
 pub mod kernel;
 pub mod ledger;
+pub mod material;
+pub mod neighbors;
+pub mod sample;
 pub mod walls;
 
 pub mod experiment;

@@ -47,7 +47,20 @@ enum Command {
         /// Runs in parallel (default: the file's `threads`, 0 = one per core).
         #[arg(long)]
         threads: Option<usize>,
+        /// Profile of the sweep file to apply, e.g. quick or paper (default: the file's).
+        #[arg(long)]
+        profile: Option<String>,
         /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Map out the φ–n_c relation of the sample generators (the paper's Fig. 1):
+    /// DIR/phi_nc.csv and DIR/summary.json.
+    PhiNc {
+        /// The φ–n_c sweep file (TOML), e.g. sweeps/phi-nc.toml.
+        file: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
         #[arg(long)]
         quiet: bool,
     },
@@ -97,8 +110,12 @@ fn main() -> ExitCode {
             sweep,
             out,
             threads,
+            profile,
             quiet,
-        } => run_sweep(&sweep, &out, threads, quiet),
+        } => run_sweep(&sweep, &out, threads, profile.as_deref(), quiet),
+        Command::PhiNc { file, out, quiet } => {
+            dustcal::generate::run_phi_nc(&file, &out, quiet).map_err(anyhow::Error::from)
+        }
         Command::Fit(args) => dustcal_calibration::cli::run_fit(&args),
         Command::Table(args) => dustcal_calibration::cli::run_table(&args),
         Command::Sph(SphCommand {
@@ -152,9 +169,10 @@ fn run_sweep(
     sweep: &std::path::Path,
     out: &std::path::Path,
     threads: Option<usize>,
+    profile: Option<&str>,
     quiet: bool,
 ) -> anyhow::Result<()> {
-    let file = dustcal::sweep::SweepFile::read(sweep)?;
+    let file = dustcal::sweep::SweepFile::read(sweep)?.with_profile(profile)?;
     let opts = dustcal::sweep::SweepOptions {
         threads,
         quiet,

@@ -25,9 +25,11 @@ pub fn progress_bar(len: u64, what: &str, quiet: bool) -> ProgressBar {
     }
     let pb = ProgressBar::new(len);
     pb.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     pb.set_message(what.to_string());
     pb
@@ -39,14 +41,25 @@ pub fn build_sample(scene: &Scene, material: &Material, quiet: bool) -> Result<S
         (Experiment::PairPulloff { .. }, _) => {
             let mut s = Sample::at_rest(
                 material.params.clone(),
-                vec![V3::zeros(), V3::new(material.equilibrium_distance(), 0.0, 0.0)],
-                Provenance { generator: "pair".into(), seed: scene.scene.seed, ..Default::default() },
+                vec![
+                    V3::zeros(),
+                    V3::new(material.equilibrium_distance(), 0.0, 0.0),
+                ],
+                Provenance {
+                    generator: "pair".into(),
+                    seed: scene.scene.seed,
+                    ..Default::default()
+                },
             );
             s.detect_contacts(material.radius);
             Ok(s)
         }
         (_, Some(spec)) => {
-            let pb = if quiet { None } else { Some(ProgressBar::new_spinner()) };
+            let pb = if quiet {
+                None
+            } else {
+                Some(ProgressBar::new_spinner())
+            };
             let s = spec.build(material, scene.scene.seed, pb.as_ref());
             if let Some(pb) = pb {
                 pb.finish_and_clear();
@@ -54,7 +67,10 @@ pub fn build_sample(scene: &Scene, material: &Material, quiet: bool) -> Result<S
             // Grains close in space close in memory: better cache use, same physics.
             s.map(|s| s.sorted_spatially(material.radius))
         }
-        (_, None) => Err(InputError::invalid("sample", "this experiment needs a [sample] table")),
+        (_, None) => Err(InputError::invalid(
+            "sample",
+            "this experiment needs a [sample] table",
+        )),
     }
 }
 
@@ -67,7 +83,14 @@ pub fn base_summary(scene: &Scene, sim: &Simulation, steps: u64, wall: f64) -> S
     s.set("steps", steps);
     s.set("dt_s", sim.dt);
     s.set("wall_seconds", wall);
-    s.set("grain_steps_per_second", if wall > 0.0 { sim.len() as f64 * steps as f64 / wall } else { 0.0 });
+    s.set(
+        "grain_steps_per_second",
+        if wall > 0.0 {
+            sim.len() as f64 * steps as f64 / wall
+        } else {
+            0.0
+        },
+    );
     s.set("effects", sim.effects.names());
     s.set("threads", rayon::current_num_threads() as u64);
     s.set("contacts", sim.contacts() as u64);
@@ -77,7 +100,10 @@ pub fn base_summary(scene: &Scene, sim: &Simulation, steps: u64, wall: f64) -> S
 
 /// Runs `scene`, writing its outputs into `out`; returns the summary.
 pub fn run_scene(scene: &Scene, out: &Path, quiet: bool) -> Result<Summary, RunError> {
-    std::fs::create_dir_all(out).map_err(|e| RunError::Io { path: out.to_path_buf(), source: e })?;
+    std::fs::create_dir_all(out).map_err(|e| RunError::Io {
+        path: out.to_path_buf(),
+        source: e,
+    })?;
     let material = Material::new(scene.material.clone())?;
     let dt = time_step(&material, scene.integrator.dt_fraction)?;
     let t_build = Instant::now();
@@ -86,12 +112,32 @@ pub fn run_scene(scene: &Scene, out: &Path, quiet: bool) -> Result<Summary, RunE
     let mut sim = Simulation::new(material.clone(), scene.effects, dt, &sample)?;
     sim.set_skin(scene.integrator.skin_radii * material.radius)?;
     let (summary, series) = match &scene.experiment {
-        Experiment::PairPulloff { speed_cm_s } => pair_pulloff(scene, &mut sim, *speed_cm_s, quiet)?,
-        Experiment::Free { steps, initial_speed_cm_s } => free(scene, &mut sim, *steps, *initial_speed_cm_s, quiet)?,
-        Experiment::Generate => (generate_summary(scene, &sim, &sample, build_seconds), Series::new(&[])),
-        Experiment::Tensile(p) => experiment_outcome(crate::experiment::tensile::run(scene, &mut sim, p, quiet)?, out, scene)?,
-        Experiment::Shear(p) => experiment_outcome(crate::experiment::shear::run(scene, &mut sim, p, quiet)?, out, scene)?,
-        Experiment::Compression(p) => experiment_outcome(crate::experiment::compression::run(scene, &mut sim, p, out, quiet)?, out, scene)?,
+        Experiment::PairPulloff { speed_cm_s } => {
+            pair_pulloff(scene, &mut sim, *speed_cm_s, quiet)?
+        }
+        Experiment::Free {
+            steps,
+            initial_speed_cm_s,
+        } => free(scene, &mut sim, *steps, *initial_speed_cm_s, quiet)?,
+        Experiment::Generate => (
+            generate_summary(scene, &sim, &sample, build_seconds),
+            Series::new(&[]),
+        ),
+        Experiment::Tensile(p) => experiment_outcome(
+            crate::experiment::tensile::run(scene, &mut sim, p, quiet)?,
+            out,
+            scene,
+        )?,
+        Experiment::Shear(p) => experiment_outcome(
+            crate::experiment::shear::run(scene, &mut sim, p, quiet)?,
+            out,
+            scene,
+        )?,
+        Experiment::Compression(p) => experiment_outcome(
+            crate::experiment::compression::run(scene, &mut sim, p, out, quiet)?,
+            out,
+            scene,
+        )?,
     };
     let mut summary = summary;
     if matches!(scene.experiment, Experiment::Generate) || scene.output.write_sample {
@@ -101,16 +147,29 @@ pub fn run_scene(scene: &Scene, out: &Path, quiet: bool) -> Result<Summary, RunE
         summary.set("sample_file", "sample.dcs");
     }
     if !series.columns.is_empty() {
-        series.write(&out.join("series.csv"), &format!("dustcal scene '{}'; units in the column names", scene.scene.name))?;
+        series.write(
+            &out.join("series.csv"),
+            &format!(
+                "dustcal scene '{}'; units in the column names",
+                scene.scene.name
+            ),
+        )?;
     }
     summary.write(&out.join("summary.json"))?;
     Ok(summary)
 }
 
 /// Writes an experiment's extra tables; hands back its summary and series.
-fn experiment_outcome(o: crate::experiment::Outcome, out: &Path, scene: &Scene) -> Result<(Summary, Series), RunError> {
+fn experiment_outcome(
+    o: crate::experiment::Outcome,
+    out: &Path,
+    scene: &Scene,
+) -> Result<(Summary, Series), RunError> {
     for (name, table, comment) in &o.tables {
-        table.write(&out.join(name), &format!("{comment}\nscene '{}'", scene.scene.name))?;
+        table.write(
+            &out.join(name),
+            &format!("{comment}\nscene '{}'", scene.scene.name),
+        )?;
     }
     Ok((o.summary, o.series))
 }
@@ -129,13 +188,19 @@ fn generate_summary(scene: &Scene, sim: &Simulation, sample: &Sample, seconds: f
     s
 }
 
-fn pair_pulloff(scene: &Scene, sim: &mut Simulation, speed: f64, quiet: bool) -> Result<(Summary, Series), RunError> {
+fn pair_pulloff(
+    scene: &Scene,
+    sim: &mut Simulation,
+    speed: f64,
+    quiet: bool,
+) -> Result<(Summary, Series), RunError> {
     let m = sim.material.clone();
     sim.prescribe(0, V3::zeros(), V3::zeros());
     sim.prescribe(1, V3::new(speed, 0.0, 0.0), V3::zeros());
     let mut series = Series::new(&["time_s", "stretch_nm", "normal_force_N"]);
     // Travel from δ₀ to beyond δ_c, with margin.
-    let max_steps = ((3.0 * (m.pair.delta0 + m.pair.delta_c)) / (speed * sim.dt)).ceil() as u64 + 10;
+    let max_steps =
+        ((3.0 * (m.pair.delta0 + m.pair.delta_c)) / (speed * sim.dt)).ceil() as u64 + 10;
     let pb = progress_bar(max_steps, "pull-off", quiet);
     let t0 = Instant::now();
     let mut max_attraction = 0.0f64;
@@ -161,7 +226,10 @@ fn pair_pulloff(scene: &Scene, sim: &mut Simulation, speed: f64, quiet: bool) ->
     let mut s = base_summary(scene, sim, sim.steps, wall);
     s.set("speed_cm_s", speed);
     s.set("max_attraction_N", max_attraction * N_PER_DYN);
-    s.set("expected_pull_off_N", m.pair.f_c * m.normal_modifier * N_PER_DYN);
+    s.set(
+        "expected_pull_off_N",
+        m.pair.f_c * m.normal_modifier * N_PER_DYN,
+    );
     s.set("break_stretch_nm", break_stretch.map(|d| d / CM_PER_NM));
     s.set("expected_delta_c_nm", m.pair.delta_c / CM_PER_NM);
     s.set("stretch_resolution_nm", speed * sim.dt / CM_PER_NM);
@@ -188,7 +256,13 @@ fn ledger_columns() -> Vec<&'static str> {
     ]
 }
 
-fn free(scene: &Scene, sim: &mut Simulation, steps: u64, speed: f64, quiet: bool) -> Result<(Summary, Series), RunError> {
+fn free(
+    scene: &Scene,
+    sim: &mut Simulation,
+    steps: u64,
+    speed: f64,
+    quiet: bool,
+) -> Result<(Summary, Series), RunError> {
     if speed > 0.0 {
         // Isotropic random velocities of magnitude `speed`, net momentum removed.
         let mut rng = ChaCha8Rng::seed_from_u64(scene.scene.seed ^ 0x005e_ed0f_f7ee);
@@ -206,7 +280,8 @@ fn free(scene: &Scene, sim: &mut Simulation, steps: u64, speed: f64, quiet: bool
     }
     let unit = sim.material.energy_unit();
     let e0 = sim.ledger.total();
-    let scale = (sim.ledger.kinetic + sim.ledger.rotational + sim.ledger.potential().abs()).max(f64::MIN_POSITIVE);
+    let scale = (sim.ledger.kinetic + sim.ledger.rotational + sim.ledger.potential().abs())
+        .max(f64::MIN_POSITIVE);
     let mut series = Series::new(&ledger_columns());
     let mut worst = 0.0f64;
     let pb = progress_bar(steps, &scene.scene.name, quiet);
@@ -237,7 +312,11 @@ fn free(scene: &Scene, sim: &mut Simulation, steps: u64, speed: f64, quiet: bool
     }
     for _ in 0..steps {
         sim.step()?;
-        let err = if sim.effects.ledger { (sim.ledger.total() - e0).abs() / scale } else { f64::NAN };
+        let err = if sim.effects.ledger {
+            (sim.ledger.total() - e0).abs() / scale
+        } else {
+            f64::NAN
+        };
         worst = worst.max(if err.is_nan() { 0.0 } else { err });
         if sim.steps.is_multiple_of(every) {
             if sim.effects.ledger {
@@ -255,7 +334,10 @@ fn free(scene: &Scene, sim: &mut Simulation, steps: u64, speed: f64, quiet: bool
         s.set("ledger_error_rel", worst);
         s.set("energy_unit_J", unit * J_PER_ERG);
         s.set("initial_mechanical_energy_J", e0 * J_PER_ERG);
-        s.set("final_kinetic_energy_J", (l.kinetic + l.rotational) * J_PER_ERG);
+        s.set(
+            "final_kinetic_energy_J",
+            (l.kinetic + l.rotational) * J_PER_ERG,
+        );
         s.set("dissipated_total_J", l.dissipated() * J_PER_ERG);
         for (k, v) in [
             ("dissipated_rolling_J", l.dissipated_rolling),

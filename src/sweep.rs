@@ -31,6 +31,29 @@ pub struct SweepInfo {
     /// Runs in parallel (0 = one per core).
     #[serde(default)]
     pub threads: usize,
+    /// The `[profiles.NAME]` to apply (e.g. "quick" or "paper"; the CLI's --profile wins).
+    #[serde(default)]
+    pub profile: Option<String>,
+}
+
+/// `[profiles.NAME]`: a size/speed profile applied on top of everything else.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    #[serde(default)]
+    pub description: String,
+    /// Replaces `[sweep] seeds`.
+    #[serde(default)]
+    pub seeds: Option<Vec<u64>>,
+    /// Dotted-path overrides of every run.
+    #[serde(default)]
+    pub set: toml::Table,
+    /// Dotted-path overrides of the runs of one method: `[profiles.NAME.method_set.METHOD]`.
+    #[serde(default)]
+    pub method_set: BTreeMap<String, toml::Table>,
+    /// Dotted-path overrides of the runs of one variant: `[profiles.NAME.variant_set.VARIANT]`.
+    #[serde(default)]
+    pub variant_set: BTreeMap<String, toml::Table>,
 }
 
 /// One target φ of a method.
@@ -42,6 +65,9 @@ pub struct Point {
     /// Dotted-path overrides of the scene, e.g. `{ "sample.m1" = 0.5 }`.
     #[serde(default)]
     pub set: toml::Table,
+    /// Overrides under one profile only: `profile_set = { paper = { "sample.particles" = 25000 } }`.
+    #[serde(default)]
+    pub profile_set: BTreeMap<String, toml::Table>,
 }
 
 /// A sample method (BAM, lattice, static compaction…).
@@ -80,6 +106,8 @@ pub struct SweepFile {
     pub methods: Vec<Method>,
     #[serde(default)]
     pub variants: Vec<Variant>,
+    #[serde(default)]
+    pub profiles: BTreeMap<String, Profile>,
 }
 
 /// One run of a sweep.
@@ -122,8 +150,12 @@ fn set_path(t: &mut toml::Table, path: &str, v: toml::Value) -> Result<(), Input
             cur.insert(k.to_string(), v);
             return Ok(());
         }
-        let e = cur.entry(k.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        cur = e.as_table_mut().ok_or_else(|| InputError::invalid(format!("set.{path}"), format!("`{k}` is not a table")))?;
+        let e = cur
+            .entry(k.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = e.as_table_mut().ok_or_else(|| {
+            InputError::invalid(format!("set.{path}"), format!("`{k}` is not a table"))
+        })?;
     }
     Err(InputError::invalid("set", "empty key"))
 }
@@ -137,41 +169,133 @@ fn apply(t: &mut toml::Table, set: &toml::Table) -> Result<(), InputError> {
 
 /// A filesystem-safe name.
 fn slug(s: &str) -> String {
-    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }
 
 impl SweepFile {
     pub fn read(path: &Path) -> Result<Self, InputError> {
-        let text = std::fs::read_to_string(path).map_err(|e| InputError::file(path, format!("cannot read the sweep: {e}")))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| InputError::file(path, format!("cannot read the sweep: {e}")))?;
         Self::parse(&text, path)
     }
 
     pub fn parse(text: &str, origin: &Path) -> Result<Self, InputError> {
-        let s: SweepFile = toml::from_str(text).map_err(|e| InputError::file(origin, format!("not a valid sweep: {e}")))?;
+        let s: SweepFile = toml::from_str(text)
+            .map_err(|e| InputError::file(origin, format!("not a valid sweep: {e}")))?;
         if s.sweep.seeds.is_empty() {
-            return Err(InputError::invalid("sweep.seeds", "give at least one seed, e.g. [1, 2, 3]"));
+            return Err(InputError::invalid(
+                "sweep.seeds",
+                "give at least one seed, e.g. [1, 2, 3]",
+            ));
         }
         if s.methods.is_empty() || s.methods.iter().any(|m| m.points.is_empty()) {
-            return Err(InputError::invalid("methods", "give at least one [[methods]] with at least one [[methods.points]]"));
+            return Err(InputError::invalid(
+                "methods",
+                "give at least one [[methods]] with at least one [[methods.points]]",
+            ));
+        }
+        if let Some(p) = &s.sweep.profile
+            && !s.profiles.contains_key(p)
+        {
+            return Err(InputError::invalid(
+                "sweep.profile",
+                format!(
+                    "no [profiles.{p}] in the file (have: {:?})",
+                    s.profiles.keys().collect::<Vec<_>>()
+                ),
+            ));
+        }
+        for (name, p) in &s.profiles {
+            if let Some(k) = p
+                .method_set
+                .keys()
+                .find(|k| !s.methods.iter().any(|m| &m.name == *k))
+            {
+                return Err(InputError::invalid(
+                    format!("profiles.{name}.method_set.{k}"),
+                    "names no [[methods]] entry",
+                ));
+            }
+            let vs = s.variants();
+            if let Some(k) = p
+                .variant_set
+                .keys()
+                .find(|k| !vs.iter().any(|v| &v.name == *k))
+            {
+                return Err(InputError::invalid(
+                    format!("profiles.{name}.variant_set.{k}"),
+                    "names no [[variants]] entry",
+                ));
+            }
         }
         if s.base.contains_key("scene") {
-            return Err(InputError::invalid("base.scene", "the sweep sets each run's [scene] (name and seed): remove it"));
+            return Err(InputError::invalid(
+                "base.scene",
+                "the sweep sets each run's [scene] (name and seed): remove it",
+            ));
         }
         s.runs()?;
         Ok(s)
     }
 
+    /// Selects the profile (None: the file's `[sweep] profile`, if any).
+    pub fn with_profile(mut self, name: Option<&str>) -> Result<Self, InputError> {
+        if let Some(n) = name {
+            if !self.profiles.contains_key(n) {
+                return Err(InputError::invalid(
+                    "--profile",
+                    format!(
+                        "no [profiles.{n}] in the sweep (have: {:?})",
+                        self.profiles.keys().collect::<Vec<_>>()
+                    ),
+                ));
+            }
+            self.sweep.profile = Some(n.to_string());
+        }
+        self.runs()?;
+        Ok(self)
+    }
+
+    fn profile(&self) -> Profile {
+        self.sweep
+            .profile
+            .as_ref()
+            .and_then(|p| self.profiles.get(p))
+            .cloned()
+            .unwrap_or_default()
+    }
+
     fn variants(&self) -> Vec<Variant> {
-        if self.variants.is_empty() { vec![Variant { name: "default".into(), set: toml::Table::new() }] } else { self.variants.clone() }
+        if self.variants.is_empty() {
+            vec![Variant {
+                name: "default".into(),
+                set: toml::Table::new(),
+            }]
+        } else {
+            self.variants.clone()
+        }
     }
 
     /// Every run, in the fixed order methods × points × variants × seeds.
     pub fn runs(&self) -> Result<Vec<RunSpec>, InputError> {
         let mut out = Vec::new();
+        let prof = self.profile();
+        let seeds = prof
+            .seeds
+            .clone()
+            .unwrap_or_else(|| self.sweep.seeds.clone());
         for m in &self.methods {
             for p in &m.points {
                 for v in self.variants() {
-                    for &seed in &self.sweep.seeds {
+                    for &seed in &seeds {
                         let label = format!("{:.3}", p.phi);
                         let name = format!("{}/{}/phi{}/s{}", m.name, v.name, label, seed);
                         let mut t = self.base.clone();
@@ -184,14 +308,46 @@ impl SweepFile {
                         apply(&mut t, &m.set)?;
                         apply(&mut t, &p.set)?;
                         apply(&mut t, &v.set)?;
+                        apply(&mut t, &prof.set)?;
+                        if let Some(ms) = prof.method_set.get(&m.name) {
+                            apply(&mut t, ms)?;
+                        }
+                        if let Some(vs) = prof.variant_set.get(&v.name) {
+                            apply(&mut t, vs)?;
+                        }
+                        if let Some(ps) = self
+                            .sweep
+                            .profile
+                            .as_ref()
+                            .and_then(|n| p.profile_set.get(n))
+                        {
+                            apply(&mut t, ps)?;
+                        }
                         let mut info = toml::Table::new();
                         info.insert("name".into(), toml::Value::String(name.clone()));
                         info.insert("seed".into(), toml::Value::Integer(seed as i64));
                         t.insert("scene".into(), toml::Value::Table(info));
-                        let scene: Scene = toml::Value::Table(t).try_into().map_err(|e| InputError::invalid(format!("run {name}"), format!("not a valid scene: {e}")))?;
-                        scene.validate().map_err(|e| InputError::invalid(format!("run {name}"), e.to_string()))?;
-                        let dir = PathBuf::from("runs").join(slug(&m.name)).join(slug(&v.name)).join(format!("phi{label}_s{seed}"));
-                        out.push(RunSpec { method: m.name.clone(), variant: v.name.clone(), phi_target: p.phi, seed, dir, scene });
+                        let scene: Scene = toml::Value::Table(t).try_into().map_err(|e| {
+                            InputError::invalid(
+                                format!("run {name}"),
+                                format!("not a valid scene: {e}"),
+                            )
+                        })?;
+                        scene.validate().map_err(|e| {
+                            InputError::invalid(format!("run {name}"), e.to_string())
+                        })?;
+                        let dir = PathBuf::from("runs")
+                            .join(slug(&m.name))
+                            .join(slug(&v.name))
+                            .join(format!("phi{label}_s{seed}"));
+                        out.push(RunSpec {
+                            method: m.name.clone(),
+                            variant: v.name.clone(),
+                            phi_target: p.phi,
+                            seed,
+                            dir,
+                            scene,
+                        });
                     }
                 }
             }
@@ -200,7 +356,11 @@ impl SweepFile {
     }
 
     fn kind(&self) -> &'static str {
-        match self.runs().ok().and_then(|r| r.first().map(|r| r.scene.experiment.clone())) {
+        match self
+            .runs()
+            .ok()
+            .and_then(|r| r.first().map(|r| r.scene.experiment.clone()))
+        {
             Some(Experiment::Tensile(_)) => "tensile",
             Some(Experiment::Shear(_)) => "shear",
             Some(Experiment::Compression(_)) => "compression",
@@ -211,12 +371,22 @@ impl SweepFile {
 
 /// Whether a run is done: its summary exists and parses.
 fn done(dir: &Path) -> bool {
-    std::fs::read(dir.join("summary.json")).ok().and_then(|b| serde_json::from_slice::<Value>(&b).ok()).is_some()
+    std::fs::read(dir.join("summary.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
+        .is_some()
 }
 
 /// Runs (or resumes) a sweep into `out` and writes its tables.
-pub fn run_sweep(file: &SweepFile, out: &Path, opts: &SweepOptions) -> Result<SweepReport, RunError> {
-    let io = |p: &Path, e: std::io::Error| RunError::Io { path: p.to_path_buf(), source: e };
+pub fn run_sweep(
+    file: &SweepFile,
+    out: &Path,
+    opts: &SweepOptions,
+) -> Result<SweepReport, RunError> {
+    let io = |p: &Path, e: std::io::Error| RunError::Io {
+        path: p.to_path_buf(),
+        source: e,
+    };
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
     let runs = file.runs()?;
     let todo: Vec<&RunSpec> = runs.iter().filter(|r| !done(&out.join(&r.dir))).collect();
@@ -226,9 +396,22 @@ pub fn run_sweep(file: &SweepFile, out: &Path, opts: &SweepOptions) -> Result<Sw
         None => todo,
     };
     let threads = opts.threads.unwrap_or(file.sweep.threads);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| RunError::Input(InputError::invalid("sweep.threads", e.to_string())))?;
-    let pb = if opts.quiet { ProgressBar::hidden() } else { ProgressBar::new(runs.len() as u64) };
-    pb.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} runs, {elapsed} elapsed, ETA {eta}").expect("valid template").progress_chars("=> "));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| RunError::Input(InputError::invalid("sweep.threads", e.to_string())))?;
+    let pb = if opts.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(runs.len() as u64)
+    };
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} runs, {elapsed} elapsed, ETA {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
     pb.set_message(file.sweep.name.clone());
     pb.set_position(skipped as u64);
     pb.reset_eta();
@@ -243,7 +426,10 @@ pub fn run_sweep(file: &SweepFile, out: &Path, opts: &SweepOptions) -> Result<Sw
                 .num_threads(1)
                 .build()
                 .map_err(|e| e.to_string())
-                .and_then(|p| p.install(|| crate::run::run_scene(&r.scene, &dir, true)).map_err(|e| e.to_string()));
+                .and_then(|p| {
+                    p.install(|| crate::run::run_scene(&r.scene, &dir, true))
+                        .map_err(|e| e.to_string())
+                });
             match result {
                 Ok(_) => {
                     ran.fetch_add(1, Ordering::Relaxed);
@@ -251,7 +437,10 @@ pub fn run_sweep(file: &SweepFile, out: &Path, opts: &SweepOptions) -> Result<Sw
                 Err(e) => {
                     let _ = std::fs::create_dir_all(&dir);
                     let _ = write_atomic(&dir.join("error.txt"), e.as_bytes());
-                    failed.lock().expect("no poisoned lock").push((r.dir.clone(), e));
+                    failed
+                        .lock()
+                        .expect("no poisoned lock")
+                        .push((r.dir.clone(), e));
                 }
             }
             pb.inc(1);
@@ -263,6 +452,7 @@ pub fn run_sweep(file: &SweepFile, out: &Path, opts: &SweepOptions) -> Result<Sw
     let tables = write_tables(file, &runs, out)?;
     let log = serde_json::json!({
         "sweep": file.sweep.name,
+        "profile": file.sweep.profile,
         "runs_total": runs.len(),
         "runs_skipped_done": skipped,
         "runs_ran": ran.load(Ordering::Relaxed),
@@ -270,8 +460,18 @@ pub fn run_sweep(file: &SweepFile, out: &Path, opts: &SweepOptions) -> Result<Sw
         "wall_seconds": t0.elapsed().as_secs_f64(),
         "threads": pool.current_num_threads(),
     });
-    write_atomic(&out.join("sweep.json"), serde_json::to_string_pretty(&log).expect("json").as_bytes()).map_err(|e| io(&out.join("sweep.json"), e))?;
-    Ok(SweepReport { total: runs.len(), skipped, ran: ran.load(Ordering::Relaxed), failed, tables })
+    write_atomic(
+        &out.join("sweep.json"),
+        serde_json::to_string_pretty(&log).expect("json").as_bytes(),
+    )
+    .map_err(|e| io(&out.join("sweep.json"), e))?;
+    Ok(SweepReport {
+        total: runs.len(),
+        skipped,
+        ran: ran.load(Ordering::Relaxed),
+        failed,
+        tables,
+    })
 }
 
 /// Mean, sample standard deviation (0 for one value) and count of the finite values.
@@ -282,7 +482,11 @@ pub fn mean_std(v: &[f64]) -> (f64, f64, usize) {
         return (f64::NAN, f64::NAN, 0);
     }
     let m = v.iter().sum::<f64>() / n as f64;
-    let s = if n > 1 { (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() } else { 0.0 };
+    let s = if n > 1 {
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+    } else {
+        0.0
+    };
     (m, s, n)
 }
 
@@ -295,16 +499,34 @@ fn num(s: &Value, k: &str) -> f64 {
 }
 
 type Key = (usize, String, String);
+/// (method index, method, variant, φ grid value as bits).
+type GridKey = (usize, String, String, u64);
 
 /// Writes the tables from the summaries on disk (so a resumed sweep gives the same bytes).
 fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<PathBuf>, RunError> {
     let kind = file.kind();
-    let summaries: Vec<Option<Value>> = runs.iter().map(|r| std::fs::read(out.join(&r.dir).join("summary.json")).ok().and_then(|b| serde_json::from_slice(&b).ok())).collect();
-    let head = format!("# dustcal sweep '{}' ({kind}), dustcal {}\n# {}\n", file.sweep.name, env!("CARGO_PKG_VERSION"), file.sweep.description.replace('\n', " "));
+    let summaries: Vec<Option<Value>> = runs
+        .iter()
+        .map(|r| {
+            std::fs::read(out.join(&r.dir).join("summary.json"))
+                .ok()
+                .and_then(|b| serde_json::from_slice(&b).ok())
+        })
+        .collect();
+    let head = format!(
+        "# dustcal sweep '{}' ({kind}), profile {}, dustcal {}\n# {}\n",
+        file.sweep.name,
+        file.sweep.profile.as_deref().unwrap_or("-"),
+        env!("CARGO_PKG_VERSION"),
+        file.sweep.description.replace('\n', " ")
+    );
     let mut written = Vec::new();
     let mut write = |name: &str, text: String| -> Result<(), RunError> {
         let p = out.join(name);
-        write_atomic(&p, text.as_bytes()).map_err(|e| RunError::Io { path: p.clone(), source: e })?;
+        write_atomic(&p, text.as_bytes()).map_err(|e| RunError::Io {
+            path: p.clone(),
+            source: e,
+        })?;
         written.push(p);
         Ok(())
     };
@@ -319,7 +541,11 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
     };
     for (r, s) in runs.iter().zip(&summaries) {
         if let Some(s) = s {
-            let phi = if kind == "compression" { num(s, "filling_factor_final") } else { num(s, "filling_factor") };
+            let phi = if kind == "compression" {
+                num(s, "filling_factor_final")
+            } else {
+                num(s, "filling_factor")
+            };
             let _ = writeln!(
                 per,
                 "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
@@ -343,29 +569,51 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
     write("runs.csv", per)?;
     if kind == "compression" {
         // One row per (method, variant, φ grid value), over seeds.
-        let mut groups: BTreeMap<(usize, String, String, u64), Vec<(f64, f64)>> = BTreeMap::new();
-        for (k, (r, s)) in runs.iter().zip(&summaries).enumerate() {
-            let _ = k;
+        let mut groups: BTreeMap<GridKey, Vec<(f64, f64)>> = BTreeMap::new();
+        for (r, s) in runs.iter().zip(&summaries) {
             let Some(s) = s else { continue };
-            let mi = file.methods.iter().position(|m| m.name == r.method).unwrap_or(0);
-            if let (Some(Value::Object(at)), nc) = (s.get("compressive_strength_Pa_at"), s.get("coordination_number_at")) {
+            let mi = file
+                .methods
+                .iter()
+                .position(|m| m.name == r.method)
+                .unwrap_or(0);
+            if let (Some(Value::Object(at)), nc) = (
+                s.get("compressive_strength_Pa_at"),
+                s.get("coordination_number_at"),
+            ) {
                 for (g, v) in at {
                     let phi: f64 = g.parse().unwrap_or(f64::NAN);
-                    let ncv = nc.and_then(|n| n.get(g)).and_then(Value::as_f64).unwrap_or(f64::NAN);
-                    groups.entry((mi, r.method.clone(), r.variant.clone(), phi.to_bits())).or_default().push((v.as_f64().unwrap_or(f64::NAN), ncv));
+                    let ncv = nc
+                        .and_then(|n| n.get(g))
+                        .and_then(Value::as_f64)
+                        .unwrap_or(f64::NAN);
+                    groups
+                        .entry((mi, r.method.clone(), r.variant.clone(), phi.to_bits()))
+                        .or_default()
+                        .push((v.as_f64().unwrap_or(f64::NAN), ncv));
                 }
             }
         }
         let mut t = head.clone();
         t.push_str("# Σ(φ): top-wall pressure along the loading curve resampled on the φ grid (φ = φ_box); units: phi [-], n_c [-], strength_Pa [Pa], sigma_sph_Pa [Pa]\n");
-        t.push_str("method,variant,phi,phi_std,n_c,strength_Pa,strength_std_Pa,runs,sigma_sph_Pa\n");
+        t.push_str(
+            "method,variant,phi,phi_std,n_c,strength_Pa,strength_std_Pa,runs,sigma_sph_Pa\n",
+        );
         let mut rows: Vec<_> = groups.into_iter().collect();
-        rows.sort_by(|a, b| (a.0.0, &a.0.2, f64::from_bits(a.0.3)).partial_cmp(&(b.0.0, &b.0.2, f64::from_bits(b.0.3))).unwrap_or(std::cmp::Ordering::Equal));
+        rows.sort_by(|a, b| {
+            (a.0.0, &a.0.2, f64::from_bits(a.0.3))
+                .partial_cmp(&(b.0.0, &b.0.2, f64::from_bits(b.0.3)))
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
         for ((_, method, variant, phi), vals) in rows {
             let phi = f64::from_bits(phi);
             let (sm, ss, n) = mean_std(&vals.iter().map(|v| v.0).collect::<Vec<_>>());
             let (nm, _, _) = mean_std(&vals.iter().map(|v| v.1).collect::<Vec<_>>());
-            let _ = writeln!(t, "{method},{variant},{phi},0,{nm},{sm},{ss},{n},{}", crate::experiment::compression::sigma_sph_pa(phi));
+            let _ = writeln!(
+                t,
+                "{method},{variant},{phi},0,{nm},{sm},{ss},{n},{}",
+                crate::experiment::compression::sigma_sph_pa(phi)
+            );
         }
         write("compression.csv", t)?;
         return Ok(written);
@@ -373,10 +621,28 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
     // Tensile / shear: one row per (method, point, variant).
     let mut groups: BTreeMap<Key, (f64, Vec<&Value>)> = BTreeMap::new();
     for (r, s) in runs.iter().zip(&summaries) {
-        let mi = file.methods.iter().position(|m| m.name == r.method).unwrap_or(0);
-        let pi = file.methods[mi].points.iter().position(|p| p.phi == r.phi_target).unwrap_or(0);
-        let vi = file.variants().iter().position(|v| v.name == r.variant).unwrap_or(0);
-        let e = groups.entry((mi * 1_000_000 + vi * 1000 + pi, r.method.clone(), r.variant.clone())).or_insert((r.phi_target, Vec::new()));
+        let mi = file
+            .methods
+            .iter()
+            .position(|m| m.name == r.method)
+            .unwrap_or(0);
+        let pi = file.methods[mi]
+            .points
+            .iter()
+            .position(|p| p.phi == r.phi_target)
+            .unwrap_or(0);
+        let vi = file
+            .variants()
+            .iter()
+            .position(|v| v.name == r.variant)
+            .unwrap_or(0);
+        let e = groups
+            .entry((
+                mi * 1_000_000 + vi * 1000 + pi,
+                r.method.clone(),
+                r.variant.clone(),
+            ))
+            .or_insert((r.phi_target, Vec::new()));
         if let Some(s) = s {
             e.1.push(s);
         }
@@ -392,15 +658,37 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
         let (st, st_s, n) = col(vals, skey);
         let (pd, pd_s, _) = col(vals, "peak_displacement_um");
         let (sp, _, _) = col(vals, "plate_spread_rel");
-        let at_plate = vals.iter().filter(|s| s.get("rupture_at_plate").and_then(Value::as_bool) == Some(true)).count();
-        rows.push((method.clone(), variant.clone(), *target, phi, phi_s, nc, nc_s, st, st_s, n, pd, pd_s, sp, at_plate));
+        let at_plate = vals
+            .iter()
+            .filter(|s| s.get("rupture_at_plate").and_then(Value::as_bool) == Some(true))
+            .count();
+        rows.push((
+            method.clone(),
+            variant.clone(),
+            *target,
+            phi,
+            phi_s,
+            nc,
+            nc_s,
+            st,
+            st_s,
+            n,
+            pd,
+            pd_s,
+            sp,
+            at_plate,
+        ));
     }
     let units = "# units: phi [-] (bulk φ, 2r inset), n_c [-] (initial), strength_Pa [Pa] (mean over runs of each run's peak), *_std = sample standard deviation, runs = count, peak_displacement_um [µm], plate_spread_rel [-] = |top−bottom|/mean of the plate peaks, rupture_at_plate_runs = runs whose rupture sat at a plate\n";
     let mut t = head.clone();
     t.push_str(units);
     t.push_str("method,variant,phi_target,phi,phi_std,n_c,n_c_std,strength_Pa,strength_std_Pa,runs,peak_displacement_um,peak_displacement_std_um,plate_spread_rel,rupture_at_plate_runs\n");
     for r in &rows {
-        let _ = writeln!(t, "{},{},{},{},{},{},{},{},{},{},{},{},{},{}", r.0, r.1, r.2, r.3, r.4, r.5, r.6, r.7, r.8, r.9, r.10, r.11, r.12, r.13);
+        let _ = writeln!(
+            t,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            r.0, r.1, r.2, r.3, r.4, r.5, r.6, r.7, r.8, r.9, r.10, r.11, r.12, r.13
+        );
     }
     write(&format!("{kind}.csv"), t)?;
     // Strength against the initial coordination number ([P] Fig. 7), sorted by n_c per method/variant.
@@ -410,7 +698,11 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
     let mut by_nc = rows.clone();
     by_nc.sort_by(|a, b| (&a.0, &a.1).cmp(&(&b.0, &b.1)).then(a.5.total_cmp(&b.5)));
     for r in &by_nc {
-        let _ = writeln!(v, "{},{},{},{},{},{},{},{},{}", r.0, r.1, r.5, r.6, r.7, r.8, r.9, r.3, r.4);
+        let _ = writeln!(
+            v,
+            "{},{},{},{},{},{},{},{},{}",
+            r.0, r.1, r.5, r.6, r.7, r.8, r.9, r.3, r.4
+        );
     }
     write(&format!("{kind}_vs_nc.csv"), v)?;
     Ok(written)

@@ -22,12 +22,7 @@ fn run(text: &str, name: &str) -> Summary {
     dustcal::run::run_scene(&scene, &out_dir(name), true).expect("run")
 }
 
-/// A full fcc slab (13 layers along y), JKR only: it must break along one close-packed
-/// plane, and its strength must be what the bonds across that plane hold, Σ F_c |n_y| / A.
-#[test]
-fn lattice_slab_strength_counts_the_broken_bonds() {
-    let s = run(
-        r#"
+const LATTICE_TENSILE: &str = r#"
 [scene]
 name = "lattice-tensile"
 seed = 3
@@ -50,17 +45,59 @@ window_steps = 10
 peak_smoothing_um = 0.0
 side_walls = false
 push = { distance_radii = 0.002, speed_cm_s = 1.0, hold_steps = 2000 }
-"#,
-        "lattice-tensile",
-    );
+"#;
+
+/// A full fcc slab (13 close-packed layers along y), JKR only: a rupture must cut the n
+/// bonds between two layers, so T = Σ F_c |n_y| / A over the bonds crossing a plane
+/// between the two middle layers (the weakest, unglued planes; all of them are alike).
+#[test]
+fn lattice_slab_strength_counts_the_broken_bonds() {
+    let scene = Scene::parse(LATTICE_TENSILE, std::path::Path::new("lattice")).unwrap();
+    let m = Material::new(scene.material.clone()).unwrap();
+    let sample = scene
+        .sample
+        .as_ref()
+        .unwrap()
+        .build(&m, scene.scene.seed, None)
+        .unwrap();
+    let mut layers: Vec<f64> = sample.positions.iter().map(|p| p.y).collect();
+    layers.sort_by(f64::total_cmp);
+    layers.dedup_by(|a, b| (*a - *b).abs() < 0.1 * m.radius);
+    let k = layers.len() / 2;
+    let plane = 0.5 * (layers[k - 1] + layers[k]);
+    let (mut bonds, mut projection) = (0usize, 0.0);
+    for c in &sample.contacts {
+        let (a, b) = (
+            sample.positions[c.i as usize],
+            sample.positions[c.j as usize],
+        );
+        if (a.y - plane) * (b.y - plane) < 0.0 {
+            bonds += 1;
+            projection += ((a - b).y / (a - b).norm()).abs();
+        }
+    }
+    let s = dustcal::run::run_scene(&scene, &out_dir("lattice-tensile"), true).unwrap();
+    let area = s.get_f64("base_area_um2").unwrap() * 1e-8; // cm²
+    let expected = projection * m.pair.f_c / area * 0.1; // Pa
     let t = s.get_f64("tensile_strength_Pa").unwrap();
-    let expected = s.get_f64("rupture_bond_strength_Pa").unwrap();
-    let bonds = s.get_f64("rupture_crossing_bonds").unwrap();
-    assert_eq!(s.0["rupture_separated"], true, "{s:?}");
-    assert_eq!(s.0["rupture_at_plate"], false, "the glue keeps the crack off the plates: {s:?}");
-    assert!(bonds >= 10.0, "a whole plane of bonds breaks: {bonds}");
-    // Margin: the bonds of one plane do not all peak in the same step (±25 %).
-    assert!((t / expected - 1.0).abs() < 0.25, "T = {t} Pa, n F_c / A = {expected} Pa ({bonds} bonds)");
+    assert!(
+        bonds >= 20,
+        "a close-packed plane of the slab has many bonds: {bonds}"
+    );
+    assert_eq!(
+        s.0["rupture_at_plate"], false,
+        "the glue keeps the crack off the plates: {s:?}"
+    );
+    assert!(
+        s.get_f64("contacts_broken").unwrap() >= bonds as f64,
+        "at least one plane of bonds broke"
+    );
+    // Margin: the bonds of a plane do not all peak in the same step, edge grains (±20 %).
+    eprintln!("lattice slab: T = {t} Pa, bond count {bonds}, Σ F_c n_y / A = {expected} Pa");
+    assert!(
+        (t / expected - 1.0).abs() < 0.2,
+        "T = {t} Pa, n F_c |n_y| / A = {expected} Pa ({bonds} bonds)"
+    );
 }
 
 /// The force a wall records is minus the sum of the forces its grains feel (no pair
@@ -69,7 +106,15 @@ push = { distance_radii = 0.002, speed_cm_s = 1.0, hold_steps = 2000 }
 fn wall_force_is_the_sum_of_the_grain_forces() {
     let m = Material::silicate();
     let r = m.radius;
-    let pos: Vec<Vector3<f64>> = (0..6).map(|k| Vector3::new(3.0 * r * k as f64, r * (1.0 - 0.002 * k as f64) - 1e-8, 0.2 * r * k as f64)).collect();
+    let pos: Vec<Vector3<f64>> = (0..6)
+        .map(|k| {
+            Vector3::new(
+                3.0 * r * k as f64,
+                r * (1.0 - 0.002 * k as f64) - 1e-8,
+                0.2 * r * k as f64,
+            )
+        })
+        .collect();
     let sample = Sample::at_rest(m.params.clone(), pos, Default::default());
     let mut effects = Effects::none();
     effects.sliding = dustcal::effects::Spring::Inelastic;
@@ -85,10 +130,16 @@ fn wall_force_is_the_sum_of_the_grain_forces() {
         let sum = sim.force.iter().fold(Vector3::zeros(), |a, f| a + f);
         let wf = sim.walls[0].force;
         let scale = wf.norm().max(1e-30);
-        assert!((sum + wf).norm() <= 1e-10 * scale, "Σ grain forces {sum:?} vs wall record {wf:?}");
+        assert!(
+            (sum + wf).norm() <= 1e-10 * scale,
+            "Σ grain forces {sum:?} vs wall record {wf:?}"
+        );
         assert!((sum - sim.walls[0].force_on_grains).norm() <= 1e-10 * scale);
     }
-    assert!(sim.walls[0].force.x.abs() > 0.0, "the sliding springs carry a tangential force");
+    assert!(
+        sim.walls[0].force.x.abs() > 0.0,
+        "the sliding springs carry a tangential force"
+    );
 }
 
 const SHEAR_SLAB: &str = r#"
@@ -107,12 +158,21 @@ push = { distance_radii = 0.002, speed_cm_s = 1.0, hold_steps = 1000 }
 /// A shear run whose plate does not move measures no traction.
 #[test]
 fn shear_at_zero_speed_gives_zero_traction() {
-    let still = run(&format!("{SHEAR_SLAB}shear_speed_cm_s = 0.0\nsteps = 3000\n"), "shear-still");
-    let moving = run(&format!("{SHEAR_SLAB}shear_speed_cm_s = 10.0\nshear_distance_um = 0.01\n"), "shear-moving");
+    let still = run(
+        &format!("{SHEAR_SLAB}shear_speed_cm_s = 0.0\nsteps = 3000\n"),
+        "shear-still",
+    );
+    let moving = run(
+        &format!("{SHEAR_SLAB}shear_speed_cm_s = 10.0\nshear_distance_um = 0.01\n"),
+        "shear-moving",
+    );
     let t0 = still.get_f64("max_abs_traction_Pa").unwrap();
     let t1 = moving.get_f64("shear_strength_Pa").unwrap();
     assert!(t1 > 10.0, "a moving plate shears the slab: {t1} Pa");
-    assert!(t0 <= 1e-6 * t1, "zero speed: |τ| = {t0} Pa vs {t1} Pa when moving");
+    assert!(
+        t0 <= 1e-6 * t1,
+        "zero speed: |τ| = {t0} Pa vs {t1} Pa when moving"
+    );
 }
 
 /// Σ(φ) of a small RBD cake: rises with φ and the summary map has the grid keys.
@@ -139,4 +199,45 @@ phi_grid = [0.2, 0.3]
     let at = s.0["compressive_strength_Pa_at"].as_object().unwrap();
     let (a, b) = (at["0.2"].as_f64().unwrap(), at["0.3"].as_f64().unwrap());
     assert!(b > a && b > 0.0, "Σ(0.2) = {a}, Σ(0.3) = {b}");
+}
+
+/// The shipped quick scenes against the paper's fits, within the factor 1.5 the issue asks
+/// for (≈ 9 minutes in release on 2 cores):
+/// `cargo test --release -p dustcal --test experiments -- --ignored`.
+#[test]
+#[ignore]
+fn quick_scenes_match_the_paper() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let scene = |name: &str| Scene::read(&dir.join(format!("{name}.toml"))).unwrap();
+    let within = |got: f64, want: f64, what: &str| {
+        assert!(
+            got / want < 1.5 && want / got < 1.5,
+            "{what}: {got} Pa against the paper's {want} Pa"
+        );
+    };
+    let t = dustcal::run::run_scene(&scene("tensile-quick"), &out_dir("tq"), true).unwrap();
+    let phi = t.get_f64("filling_factor").unwrap();
+    within(
+        t.get_f64("tensile_strength_Pa").unwrap(),
+        11.2e3 * phi.powf(1.88),
+        "T_BAM",
+    ); // [P] Eq. 3
+    assert_eq!(t.0["rupture_at_plate"], false);
+    let s = dustcal::run::run_scene(&scene("shear-quick"), &out_dir("sq"), true).unwrap();
+    let phi = s.get_f64("filling_factor").unwrap();
+    within(
+        s.get_f64("shear_strength_Pa").unwrap(),
+        21.7e3 * phi.powf(2.65),
+        "S",
+    ); // [P] Eq. 5
+    let c = dustcal::run::run_scene(&scene("compression-quick"), &out_dir("cq"), true).unwrap();
+    let at = c.0["compressive_strength_Pa_at"].as_object().unwrap();
+    for phi in ["0.2", "0.3"] {
+        let p: f64 = phi.parse().unwrap();
+        within(
+            at[phi].as_f64().unwrap(),
+            dustcal::experiment::compression::sigma_sph_pa(p),
+            "Σ",
+        );
+    }
 }

@@ -41,7 +41,10 @@ fn dir(name: &str) -> PathBuf {
 }
 
 fn tables(d: &Path) -> Vec<Vec<u8>> {
-    ["tensile.csv", "tensile_vs_nc.csv", "runs.csv"].iter().map(|t| std::fs::read(d.join(t)).unwrap()).collect()
+    ["tensile.csv", "tensile_vs_nc.csv", "runs.csv"]
+        .iter()
+        .map(|t| std::fs::read(d.join(t)).unwrap())
+        .collect()
 }
 
 #[test]
@@ -49,18 +52,97 @@ fn resumed_sweep_gives_the_same_tables() {
     let f = SweepFile::parse(SWEEP, Path::new("resume-test.toml")).unwrap();
     assert_eq!(f.runs().unwrap().len(), 4);
     let whole = dir("whole");
-    let r = run_sweep(&f, &whole, &SweepOptions { quiet: true, ..Default::default() }).unwrap();
+    let r = run_sweep(
+        &f,
+        &whole,
+        &SweepOptions {
+            quiet: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!((r.ran, r.skipped, r.failed.len()), (4, 0, 0));
     let parts = dir("parts");
     // "Ctrl-C" after one run, then resume; a half-written run (no summary) is redone.
-    let a = run_sweep(&f, &parts, &SweepOptions { quiet: true, max_new_runs: Some(1), threads: Some(1) }).unwrap();
+    let a = run_sweep(
+        &f,
+        &parts,
+        &SweepOptions {
+            quiet: true,
+            max_new_runs: Some(1),
+            threads: Some(1),
+        },
+    )
+    .unwrap();
     assert_eq!(a.ran, 1);
-    let b = run_sweep(&f, &parts, &SweepOptions { quiet: true, ..Default::default() }).unwrap();
+    let b = run_sweep(
+        &f,
+        &parts,
+        &SweepOptions {
+            quiet: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!((b.ran, b.skipped), (3, 1));
     assert_eq!(tables(&whole), tables(&parts));
-    let c = run_sweep(&f, &parts, &SweepOptions { quiet: true, ..Default::default() }).unwrap();
+    let c = run_sweep(
+        &f,
+        &parts,
+        &SweepOptions {
+            quiet: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!((c.ran, c.skipped), (0, 4));
     let t = String::from_utf8(std::fs::read(whole.join("tensile.csv")).unwrap()).unwrap();
-    assert!(t.lines().any(|l| l.starts_with("method,variant,phi_target,phi,phi_std,n_c,n_c_std,strength_Pa,strength_std_Pa,runs")));
-    assert_eq!(t.lines().filter(|l| l.starts_with("lattice,kappa2,")).count(), 2);
+    assert!(t.lines().any(|l| l.starts_with(
+        "method,variant,phi_target,phi,phi_std,n_c,n_c_std,strength_Pa,strength_std_Pa,runs"
+    )));
+    assert_eq!(
+        t.lines()
+            .filter(|l| l.starts_with("lattice,kappa2,"))
+            .count(),
+        2
+    );
+}
+
+/// Every shipped sweep parses and expands into valid scenes under each of its profiles.
+#[test]
+fn shipped_sweeps_are_valid() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps");
+    let mut n = 0;
+    let ours = [
+        "tensile-bam",
+        "tensile-sc",
+        "tensile-interaction",
+        "tensile-cake-types",
+        "tensile-energy",
+        "tensile-size",
+        "tensile-radius",
+        "shear",
+        "compression",
+    ];
+    for name in ours {
+        let p = dir.join(format!("{name}.toml"));
+        {
+            let f = SweepFile::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let profiles: Vec<String> = f.profiles.keys().cloned().collect();
+            assert!(
+                profiles.iter().any(|p| p == "quick") && profiles.iter().any(|p| p == "paper"),
+                "{}: needs quick and paper profiles",
+                p.display()
+            );
+            for prof in profiles {
+                let g = f
+                    .clone()
+                    .with_profile(Some(&prof))
+                    .unwrap_or_else(|e| panic!("{} [{prof}]: {e}", p.display()));
+                assert!(!g.runs().unwrap().is_empty());
+            }
+            n += 1;
+        }
+    }
+    assert!(n >= 9, "the paper's sweeps ship: {n}");
 }

@@ -49,12 +49,23 @@ impl BoxWalls {
 
 /// Fits the box: each wall plane at the outermost grain surface plus `gap_radii`·r.
 /// Side walls (if `side_walls`) get `side` modifiers; top and bottom all modifiers 1.
-pub fn fit_box(positions: &[V3], material: &Material, gap_radii: f64, side_walls: bool, side: WallModifiers) -> Result<BoxWalls, InputError> {
-    let bb = centre_bounding_box(positions).ok_or_else(|| InputError::invalid("sample", "the sample is empty: nothing to put into a box"))?;
+pub fn fit_box(
+    positions: &[V3],
+    material: &Material,
+    gap_radii: f64,
+    side_walls: bool,
+    side: WallModifiers,
+) -> Result<BoxWalls, InputError> {
+    let bb = centre_bounding_box(positions).ok_or_else(|| {
+        InputError::invalid("sample", "the sample is empty: nothing to put into a box")
+    })?;
     let off = material.radius * (1.0 + gap_radii);
     let lo = bb.min.add_scalar(-off);
     let hi = bb.max.add_scalar(off);
-    let mut walls = vec![Wall::new("bottom", V3::new(0.0, lo.y, 0.0), V3::y())?, Wall::new("top", V3::new(0.0, hi.y, 0.0), -V3::y())?];
+    let mut walls = vec![
+        Wall::new("bottom", V3::new(0.0, lo.y, 0.0), V3::y())?,
+        Wall::new("top", V3::new(0.0, hi.y, 0.0), -V3::y())?,
+    ];
     if side_walls {
         for (name, p, n) in [
             ("left", V3::new(lo.x, 0.0, 0.0), V3::x()),
@@ -67,7 +78,10 @@ pub fn fit_box(positions: &[V3], material: &Material, gap_radii: f64, side_walls
             walls.push(w);
         }
     }
-    Ok(BoxWalls { walls, size: hi - lo })
+    Ok(BoxWalls {
+        walls,
+        size: hi - lo,
+    })
 }
 
 /// Interior edge lengths of the box formed by `walls` in the layout of [`fit_box`] [cm]
@@ -75,7 +89,11 @@ pub fn fit_box(positions: &[V3], material: &Material, gap_radii: f64, side_walls
 pub fn interior(walls: &[Wall], lateral: (f64, f64)) -> V3 {
     let h = walls[TOP].position.y - walls[BOTTOM].position.y;
     if walls.len() == 6 {
-        V3::new(walls[3].position.x - walls[2].position.x, h, walls[5].position.z - walls[4].position.z)
+        V3::new(
+            walls[3].position.x - walls[2].position.x,
+            h,
+            walls[5].position.z - walls[4].position.z,
+        )
     } else {
         V3::new(lateral.0, h, lateral.1)
     }
@@ -84,5 +102,9 @@ pub fn interior(walls: &[Wall], lateral: (f64, f64)) -> V3 {
 /// Box filling factor φ_box = N V_p / V_box ([P] Eq. 1 with V = the box interior).
 pub fn phi_box(n: usize, material: &Material, size: &V3) -> f64 {
     let v = size.x * size.y * size.z;
-    if v > 0.0 { n as f64 * material.grain_volume() / v } else { 0.0 }
+    if v > 0.0 {
+        n as f64 * material.grain_volume() / v
+    } else {
+        0.0
+    }
 }

@@ -59,7 +59,12 @@ pub struct Push {
 
 impl Default for Push {
     fn default() -> Self {
-        Self { distance_radii: None, mode: PushMode::PerWall, speed_cm_s: 1.0, hold_steps: 0 }
+        Self {
+            distance_radii: None,
+            mode: PushMode::PerWall,
+            speed_cm_s: 1.0,
+            hold_steps: 0,
+        }
     }
 }
 
@@ -67,7 +72,10 @@ impl Push {
     /// Distance each plate moves [cm] for a sample of filling factor `phi`.
     pub fn per_wall(&self, phi: f64, radius: f64) -> f64 {
         // [P] §4.1: 1 r below φ = 0.2, 0.5 r above.
-        let d = self.distance_radii.unwrap_or(if phi < 0.2 { 1.0 } else { 0.5 }) * radius;
+        let d = self
+            .distance_radii
+            .unwrap_or(if phi < 0.2 { 1.0 } else { 0.5 })
+            * radius;
         match self.mode {
             PushMode::PerWall => d,
             PushMode::Total => 0.5 * d,
@@ -78,10 +86,16 @@ impl Push {
         if let Some(d) = self.distance_radii
             && !(d.is_finite() && d >= 0.0)
         {
-            return Err(InputError::invalid(format!("{key}.distance_radii"), "must be a non-negative number of grain radii (paper: 1 for φ < 0.2, 0.5–0.1 above)"));
+            return Err(InputError::invalid(
+                format!("{key}.distance_radii"),
+                "must be a non-negative number of grain radii (paper: 1 for φ < 0.2, 0.5–0.1 above)",
+            ));
         }
         if !(self.speed_cm_s.is_finite() && self.speed_cm_s > 0.0) {
-            return Err(InputError::invalid(format!("{key}.speed_cm_s"), "must be a positive plate speed in cm/s (the original uses 1)"));
+            return Err(InputError::invalid(
+                format!("{key}.speed_cm_s"),
+                "must be a positive plate speed in cm/s (the original uses 1)",
+            ));
         }
         Ok(())
     }
@@ -89,7 +103,13 @@ impl Push {
 
 /// Moves the bottom plate up and the top plate down by `per_wall` each at `speed`, then
 /// holds them for `hold` steps. Returns the steps taken.
-pub(crate) fn push_plates(sim: &mut Simulation, per_wall: f64, speed: f64, hold: u64, pb: &indicatif::ProgressBar) -> Result<u64, RunError> {
+pub(crate) fn push_plates(
+    sim: &mut Simulation,
+    per_wall: f64,
+    speed: f64,
+    hold: u64,
+    pb: &indicatif::ProgressBar,
+) -> Result<u64, RunError> {
     let steps = (per_wall / (speed * sim.dt)).round() as u64;
     if steps > 0 {
         // The last step's speed is trimmed so that each plate moves exactly `per_wall`.
@@ -113,7 +133,14 @@ pub(crate) fn push_plates(sim: &mut Simulation, per_wall: f64, speed: f64, hold:
 
 /// Checks a positive finite quantity.
 pub(crate) fn positive(key: &str, v: f64, fix: &str) -> Result<(), InputError> {
-    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(InputError::invalid(key, format!("{v} is not allowed: {fix}"))) }
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(InputError::invalid(
+            key,
+            format!("{v} is not allowed: {fix}"),
+        ))
+    }
 }
 
 /// µm from cm.
@@ -135,5 +162,14 @@ pub(crate) const DISSIPATION_COLUMNS: [&str; 8] = [
 
 /// The ledger's dissipation channels [erg], in the order of [`DISSIPATION_COLUMNS`].
 pub(crate) fn dissipation(l: &crate::ledger::Ledger) -> [f64; 8] {
-    [l.dissipated_rolling, l.dissipated_sliding, l.dissipated_twisting, l.dissipated_damping, l.dissipated_contact, l.dissipated_wall, l.dissipated(), l.external_work]
+    [
+        l.dissipated_rolling,
+        l.dissipated_sliding,
+        l.dissipated_twisting,
+        l.dissipated_damping,
+        l.dissipated_contact,
+        l.dissipated_wall,
+        l.dissipated(),
+        l.external_work,
+    ]
 }

@@ -58,20 +58,36 @@ impl Default for ShearParams {
 impl ShearParams {
     pub fn validate(&self) -> Result<(), InputError> {
         if !(self.shear_speed_cm_s.is_finite() && self.shear_speed_cm_s >= 0.0) {
-            return Err(InputError::invalid("experiment.shear_speed_cm_s", "must be a non-negative speed in cm/s (e.g. 10)"));
+            return Err(InputError::invalid(
+                "experiment.shear_speed_cm_s",
+                "must be a non-negative speed in cm/s (e.g. 10)",
+            ));
         }
         if self.shear_speed_cm_s == 0.0 && self.steps.is_none() {
-            return Err(InputError::invalid("experiment.steps", "a shear speed of 0 needs `steps` (the distance never ends)"));
+            return Err(InputError::invalid(
+                "experiment.steps",
+                "a shear speed of 0 needs `steps` (the distance never ends)",
+            ));
         }
         if self.steps.is_none() {
-            positive("experiment.shear_distance_um", self.shear_distance_um, "give the shear distance in µm")?;
+            positive(
+                "experiment.shear_distance_um",
+                self.shear_distance_um,
+                "give the shear distance in µm",
+            )?;
         }
         self.push.validate("experiment.push")?;
         if self.window_steps == 0 {
-            return Err(InputError::invalid("experiment.window_steps", "must be at least 1 step"));
+            return Err(InputError::invalid(
+                "experiment.window_steps",
+                "must be at least 1 step",
+            ));
         }
         if !(self.peak_smoothing_um.is_finite() && self.peak_smoothing_um >= 0.0) {
-            return Err(InputError::invalid("experiment.peak_smoothing_um", "must be a non-negative width in µm"));
+            return Err(InputError::invalid(
+                "experiment.peak_smoothing_um",
+                "must be a non-negative width in µm",
+            ));
         }
         if let Some(p) = &self.precompact {
             p.validate()?;
@@ -81,7 +97,12 @@ impl ShearParams {
 }
 
 /// Runs the shear test on `sim` (its current sample, no walls).
-pub fn run(scene: &Scene, sim: &mut Simulation, p: &ShearParams, quiet: bool) -> Result<Outcome, RunError> {
+pub fn run(
+    scene: &Scene,
+    sim: &mut Simulation,
+    p: &ShearParams,
+    quiet: bool,
+) -> Result<Outcome, RunError> {
     let t0 = Instant::now();
     let m = sim.material.clone();
     let r = m.radius;
@@ -99,7 +120,9 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &ShearParams, quiet: bool) ->
     let area = bx.base_area();
     sim.set_walls(bx.walls[..2].to_vec())?;
     let per_wall = p.push.per_wall(phi0, r);
-    let shear_steps = p.steps.unwrap_or_else(|| (p.shear_distance_um * CM_PER_UM / (p.shear_speed_cm_s * sim.dt)).ceil() as u64);
+    let shear_steps = p.steps.unwrap_or_else(|| {
+        (p.shear_distance_um * CM_PER_UM / (p.shear_speed_cm_s * sim.dt)).ceil() as u64
+    });
     let push_est = (per_wall / (p.push.speed_cm_s * sim.dt)).round() as u64 + p.push.hold_steps;
     let pb = crate::run::progress_bar(push_est + shear_steps, &scene.scene.name, quiet);
     let push_steps = push_plates(sim, per_wall, p.push.speed_cm_s, p.push.hold_steps, &pb)?;
@@ -109,7 +132,18 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &ShearParams, quiet: bool) ->
     sim.set_glue(Some(glue))?;
     let x0 = sim.walls[TOP].position.x;
     let (made0, broken0) = (sim.ledger.contacts_made, sim.ledger.contacts_broken);
-    let mut series = Series::new(&["time_s", "displacement_um", "traction_top_Pa", "traction_bottom_Pa", "traction_mean_Pa", "normal_load_top_Pa", "normal_load_bottom_Pa", "n_c", "contacts_broken", "contacts_made"]);
+    let mut series = Series::new(&[
+        "time_s",
+        "displacement_um",
+        "traction_top_Pa",
+        "traction_bottom_Pa",
+        "traction_mean_Pa",
+        "normal_load_top_Pa",
+        "normal_load_bottom_Pa",
+        "n_c",
+        "contacts_broken",
+        "contacts_made",
+    ]);
     sim.walls[TOP].velocity = V3::new(p.shear_speed_cm_s, 0.0, 0.0);
     let mut block = BlockMean::new(4);
     let (mut xs, mut tops, mut bots) = (Vec::new(), Vec::new(), Vec::new());
@@ -121,7 +155,12 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &ShearParams, quiet: bool) ->
         // ([P] §5.1); normal load = compressive normal force / area.
         let ft = -sim.walls[TOP].force.x / area * PA_PER_BA;
         let fb = sim.walls[BOTTOM].force.x / area * PA_PER_BA;
-        block.add(&[ft, fb, sim.walls[TOP].normal_pressure_pa(area), sim.walls[BOTTOM].normal_pressure_pa(area)]);
+        block.add(&[
+            ft,
+            fb,
+            sim.walls[TOP].normal_pressure_pa(area),
+            sim.walls[BOTTOM].normal_pressure_pa(area),
+        ]);
         if k % p.window_steps == 0 || k == shear_steps {
             let v = block.take();
             let disp = um(sim.walls[TOP].position.x - x0);
@@ -138,7 +177,11 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &ShearParams, quiet: bool) ->
                 (sim.ledger.contacts_made - made0) as f64,
             ]);
             // Zero speed: index by step so the curve still has an abscissa.
-            xs.push(if p.shear_speed_cm_s > 0.0 { disp } else { k as f64 });
+            xs.push(if p.shear_speed_cm_s > 0.0 {
+                disp
+            } else {
+                k as f64
+            });
             tops.push(v[0]);
             bots.push(v[1]);
             max_abs = max_abs.max(v[0].abs()).max(v[1].abs());
@@ -148,7 +191,17 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &ShearParams, quiet: bool) ->
         }
     }
     pb.finish_and_clear();
-    let st = strength::extract(&xs, &tops, &bots, if p.shear_speed_cm_s > 0.0 { p.peak_smoothing_um } else { 0.0 }, p.plate);
+    let st = strength::extract(
+        &xs,
+        &tops,
+        &bots,
+        if p.shear_speed_cm_s > 0.0 {
+            p.peak_smoothing_um
+        } else {
+            0.0
+        },
+        p.plate,
+    );
     let wall = t0.elapsed().as_secs_f64();
     let mut s = crate::run::base_summary(scene, sim, sim.steps, wall);
     for (k, v) in extra.0 {
@@ -157,7 +210,10 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &ShearParams, quiet: bool) ->
     s.set("experiment", "shear");
     if let Some(st) = st {
         s.set("shear_strength_Pa", st.strength);
-        s.set("peak_displacement_um", if p.shear_speed_cm_s > 0.0 { st.at } else { 0.0 });
+        s.set(
+            "peak_displacement_um",
+            if p.shear_speed_cm_s > 0.0 { st.at } else { 0.0 },
+        );
         s.set("shear_strength_top_Pa", st.top);
         s.set("shear_strength_bottom_Pa", st.bottom);
         s.set("plate_spread_rel", st.spread_rel);
@@ -165,13 +221,26 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &ShearParams, quiet: bool) ->
         s.set("peak_at_end_of_shear", st.at_end);
     }
     s.set("max_abs_traction_Pa", max_abs);
-    s.set("mean_normal_load_Pa", if normal_n > 0 { normal_sum / normal_n as f64 } else { 0.0 });
+    s.set(
+        "mean_normal_load_Pa",
+        if normal_n > 0 {
+            normal_sum / normal_n as f64
+        } else {
+            0.0
+        },
+    );
     s.set("filling_factor", phi0);
-    s.set("filling_factor_box", box_walls::phi_box(sim.len(), &m, &bx.size));
+    s.set(
+        "filling_factor_box",
+        box_walls::phi_box(sim.len(), &m, &bx.size),
+    );
     s.set("coordination_number", nc0);
     s.set("coordination_number_final", sim.coordination_number());
     s.set("base_area_um2", area / (CM_PER_UM * CM_PER_UM));
-    s.set("sample_size_um", vec![um(bx.size.x), um(bx.size.y), um(bx.size.z)]);
+    s.set(
+        "sample_size_um",
+        vec![um(bx.size.x), um(bx.size.y), um(bx.size.z)],
+    );
     s.set("push_distance_per_wall_um", um(per_wall));
     s.set("push_steps", push_steps);
     s.set("shear_steps", shear_steps);
@@ -180,5 +249,9 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &ShearParams, quiet: bool) ->
     s.set("glue_kappa_max", glue.kappa_max);
     s.set("contacts_broken", sim.ledger.contacts_broken - broken0);
     s.set("contacts_made", sim.ledger.contacts_made - made0);
-    Ok(Outcome { summary: s, series, tables: Vec::new() })
+    Ok(Outcome {
+        summary: s,
+        series,
+        tables: Vec::new(),
+    })
 }

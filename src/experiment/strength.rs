@@ -31,7 +31,10 @@ pub struct BlockMean {
 
 impl BlockMean {
     pub fn new(channels: usize) -> Self {
-        Self { sum: vec![0.0; channels], n: 0 }
+        Self {
+            sum: vec![0.0; channels],
+            n: 0,
+        }
     }
 
     pub fn add(&mut self, v: &[f64]) {
@@ -93,7 +96,11 @@ pub fn peak(x: &[f64], y: &[f64]) -> Option<Peak> {
     let mut best: Option<Peak> = None;
     for (i, (&xi, &yi)) in x.iter().zip(y).enumerate() {
         if yi.is_finite() && best.is_none_or(|b| yi > b.value) {
-            best = Some(Peak { value: yi, at: xi, index: i });
+            best = Some(Peak {
+                value: yi,
+                at: xi,
+                index: i,
+            });
         }
     }
     best
@@ -118,7 +125,13 @@ pub struct Strength {
 }
 
 /// Extracts the strength: smooth each curve over `width` µm of displacement, take maxima.
-pub fn extract(x: &[f64], top: &[f64], bottom: &[f64], width: f64, choice: PlateChoice) -> Option<Strength> {
+pub fn extract(
+    x: &[f64],
+    top: &[f64],
+    bottom: &[f64],
+    width: f64,
+    choice: PlateChoice,
+) -> Option<Strength> {
     let mean: Vec<f64> = top.iter().zip(bottom).map(|(a, b)| 0.5 * (a + b)).collect();
     let chosen: Vec<f64> = match choice {
         PlateChoice::Mean => mean,
@@ -135,15 +148,21 @@ pub fn extract(x: &[f64], top: &[f64], bottom: &[f64], width: f64, choice: Plate
         at: p.at,
         top: pt,
         bottom: pb,
-        spread_rel: if m.abs() > 0.0 { (pt - pb).abs() / m.abs() } else { 0.0 },
+        spread_rel: if m.abs() > 0.0 {
+            (pt - pb).abs() / m.abs()
+        } else {
+            0.0
+        },
         raw: peak(x, &chosen)?.value,
         at_end: p.index + 1 == x.len(),
     })
 }
 
 /// Where the sample came apart (heights relative to the plates at the start of the pull).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Rupture {
+    /// Start bonds that broke at some time, per r/2-thick layer from the bottom plate.
+    pub broken_histogram: Vec<usize>,
     /// Whether no connected path links the grains at the top plate to those at the bottom.
     pub separated: bool,
     /// Height of the rupture above the bottom plate as a fraction of the gap at the start
@@ -152,7 +171,7 @@ pub struct Rupture {
     /// Distance of the rupture from the nearer plate at the start of the pull [cm].
     pub plate_distance: f64,
     /// Bonds of the start of the pull that cross the separation (or, if not separated,
-    /// the bonds broken in the densest 2r-thick layer).
+    /// the bonds broken in the 1.5 r-thick layer where most broke).
     pub crossing_bonds: usize,
     /// Σ |n_y| of those bonds (their projection on the pull axis at the start).
     pub crossing_projection: f64,
@@ -161,12 +180,23 @@ pub struct Rupture {
 }
 
 /// Locates the rupture. `start` is the sample at the start of the pull (positions and
-/// contacts), `end` the final state (same grains); `bottom0`/`top0` the plate heights at
+/// contacts), `ever_broken` flags its contacts that were missing at some check, `end` the final state (same grains); `bottom0`/`top0` the plate heights at
 /// the start, `bottom1`/`top1` at the end [cm]; `touch` is the centre distance at which a
 /// grain counts as attached to a plate; `plate_zone` the distance below which the
 /// rupture counts as at the plate [cm].
 #[allow(clippy::too_many_arguments)]
-pub fn locate_rupture(start: &Sample, end: &Sample, radius: f64, bottom0: f64, top0: f64, bottom1: f64, top1: f64, touch: f64, plate_zone: f64) -> Rupture {
+pub fn locate_rupture(
+    start: &Sample,
+    ever_broken: &[bool],
+    end: &Sample,
+    radius: f64,
+    bottom0: f64,
+    top0: f64,
+    bottom1: f64,
+    top1: f64,
+    touch: f64,
+    plate_zone: f64,
+) -> Rupture {
     let labels = fragment_labels(end, radius);
     let n = end.len();
     let mut at_top = vec![false; n];
@@ -179,39 +209,92 @@ pub fn locate_rupture(start: &Sample, end: &Sample, radius: f64, bottom0: f64, t
             at_bot[labels[k] as usize] = true;
         }
     }
-    let separated = (0..n).all(|l| !(at_top[l] && at_bot[l])) && at_top.iter().any(|&b| b) && at_bot.iter().any(|&b| b);
+    let separated = (0..n).all(|l| !(at_top[l] && at_bot[l]))
+        && at_top.iter().any(|&b| b)
+        && at_bot.iter().any(|&b| b);
     let gap = (top0 - bottom0).max(f64::MIN_POSITIVE);
-    let mid = |c: &crate::sample::ContactState| 0.5 * (start.positions[c.i as usize].y + start.positions[c.j as usize].y);
+    let mid = |c: &crate::sample::ContactState| {
+        0.5 * (start.positions[c.i as usize].y + start.positions[c.j as usize].y)
+    };
     let proj = |c: &crate::sample::ContactState| {
         let d: V3 = start.positions[c.i as usize] - start.positions[c.j as usize];
         (d.y / d.norm()).abs()
     };
+    let bins = ((gap / (0.5 * radius)).ceil() as usize).max(1);
+    let bin =
+        |y: f64| (((y - bottom0) / gap * bins as f64).floor().max(0.0) as usize).min(bins - 1);
+    let mut count = vec![0usize; bins];
+    start
+        .contacts
+        .iter()
+        .zip(ever_broken)
+        .filter(|(_, b)| **b)
+        .for_each(|(c, _)| count[bin(mid(c))] += 1);
     let (heights, projection): (Vec<f64>, f64) = if separated {
         // Bonds whose ends went with the top plate and with the rest: the crack surface.
         let top_side = |k: u32| at_top[labels[k as usize] as usize];
-        let crossing: Vec<_> = start.contacts.iter().filter(|c| top_side(c.i) != top_side(c.j)).collect();
-        (crossing.iter().map(|c| mid(c)).collect(), crossing.iter().map(|c| proj(c)).sum())
+        let crossing: Vec<_> = start
+            .contacts
+            .iter()
+            .filter(|c| top_side(c.i) != top_side(c.j))
+            .collect();
+        (
+            crossing.iter().map(|c| mid(c)).collect(),
+            crossing.iter().map(|c| proj(c)).sum(),
+        )
     } else {
-        // Not (yet) apart: the 2r-thick layer where most start bonds are missing at the end.
-        let alive: rustc_hash::FxHashSet<(u32, u32)> = end.contacts.iter().map(|c| (c.i, c.j)).collect();
-        let broken: Vec<_> = start.contacts.iter().filter(|c| !alive.contains(&(c.i, c.j))).collect();
-        let bins = ((gap / (2.0 * radius)).ceil() as usize).max(1);
-        let mut count = vec![0usize; bins];
-        let bin = |y: f64| (((y - bottom0) / gap * bins as f64).floor().max(0.0) as usize).min(bins - 1);
-        broken.iter().for_each(|c| count[bin(mid(c))] += 1);
-        let best = (0..bins).max_by_key(|&b| (count[b], std::cmp::Reverse(b))).unwrap_or(0);
-        let sel: Vec<_> = broken.into_iter().filter(|c| bin(mid(c)) == best).collect();
-        (sel.iter().map(|c| mid(c)).collect(), sel.iter().map(|c| proj(c)).sum())
+        // Not (yet) apart: the 2r-thick layer where most start bonds broke (at any time:
+        // halves that snap back re-form contacts).
+        let broken: Vec<_> = start
+            .contacts
+            .iter()
+            .zip(ever_broken)
+            .filter(|(_, b)| **b)
+            .map(|(c, _)| c)
+            .collect();
+        // Bins of r/2; the layer is the fullest bin and its two neighbours (1.5 r thick).
+        let layer = |b: usize| {
+            count[b.saturating_sub(1)..(b + 2).min(bins)]
+                .iter()
+                .sum::<usize>()
+        };
+        let best = (0..bins)
+            .max_by_key(|&b| (layer(b), std::cmp::Reverse(b)))
+            .unwrap_or(0);
+        let sel: Vec<_> = broken
+            .into_iter()
+            .filter(|c| bin(mid(c)).abs_diff(best) <= 1)
+            .collect();
+        (
+            sel.iter().map(|c| mid(c)).collect(),
+            sel.iter().map(|c| proj(c)).sum(),
+        )
     };
-    let h = if heights.is_empty() { f64::NAN } else { heights.iter().sum::<f64>() / heights.len() as f64 };
+    let h = if heights.is_empty() {
+        f64::NAN
+    } else {
+        heights.iter().sum::<f64>() / heights.len() as f64
+    };
     let plate_distance = (h - bottom0).min(top0 - h);
     Rupture {
+        broken_histogram: count,
         separated,
         height_fraction: (h - bottom0) / gap,
         plate_distance,
         crossing_bonds: heights.len(),
         crossing_projection: projection,
         at_plate: plate_distance.is_finite() && plate_distance < plate_zone,
+    }
+}
+
+/// Marks the contacts of `start` that are absent from `now`.
+pub fn mark_broken(start: &Sample, now: &Sample, ever: &mut [bool]) {
+    let alive: rustc_hash::FxHashSet<(u32, u32)> =
+        now.contacts.iter().map(|c| (c.i, c.j)).collect();
+    for (c, e) in start.contacts.iter().zip(ever.iter_mut()) {
+        if !alive.contains(&(c.i, c.j)) {
+            *e = true;
+        }
     }
 }
 

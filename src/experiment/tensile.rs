@@ -9,7 +9,9 @@ use serde::{Deserialize, Serialize};
 
 use super::box_walls::{self, BOTTOM, TOP};
 use super::strength::{self, BlockMean, PlateChoice};
-use super::{DISSIPATION_COLUMNS, Outcome, Precompact, Push, dissipation, positive, push_plates, um};
+use super::{
+    DISSIPATION_COLUMNS, Outcome, Precompact, Push, dissipation, positive, push_plates, um,
+};
 use crate::effects::Glue;
 use crate::engine::Simulation;
 use crate::error::{InputError, RunError};
@@ -69,22 +71,42 @@ impl Default for TensileParams {
 
 impl TensileParams {
     pub fn validate(&self) -> Result<(), InputError> {
-        positive("experiment.pull_speed_cm_s", self.pull_speed_cm_s, "give the plate speed in cm/s (e.g. 10)")?;
-        positive("experiment.pull_distance_um", self.pull_distance_um, "give the pull distance in µm")?;
+        positive(
+            "experiment.pull_speed_cm_s",
+            self.pull_speed_cm_s,
+            "give the plate speed in cm/s (e.g. 10)",
+        )?;
+        positive(
+            "experiment.pull_distance_um",
+            self.pull_distance_um,
+            "give the pull distance in µm",
+        )?;
         self.push.validate("experiment.push")?;
         if !(self.gap_radii.is_finite() && self.gap_radii >= 0.0) {
-            return Err(InputError::invalid("experiment.gap_radii", "must be a non-negative number of radii (default 1e-4)"));
+            return Err(InputError::invalid(
+                "experiment.gap_radii",
+                "must be a non-negative number of radii (default 1e-4)",
+            ));
         }
         if self.window_steps == 0 {
-            return Err(InputError::invalid("experiment.window_steps", "must be at least 1 step"));
+            return Err(InputError::invalid(
+                "experiment.window_steps",
+                "must be at least 1 step",
+            ));
         }
         if !(self.peak_smoothing_um.is_finite() && self.peak_smoothing_um >= 0.0) {
-            return Err(InputError::invalid("experiment.peak_smoothing_um", "must be a non-negative width in µm (0 = no smoothing)"));
+            return Err(InputError::invalid(
+                "experiment.peak_smoothing_um",
+                "must be a non-negative width in µm (0 = no smoothing)",
+            ));
         }
         if let Some(f) = self.stop_below_fraction
             && !(f > 0.0 && f < 1.0)
         {
-            return Err(InputError::invalid("experiment.stop_below_fraction", "must lie in (0, 1)"));
+            return Err(InputError::invalid(
+                "experiment.stop_below_fraction",
+                "must lie in (0, 1)",
+            ));
         }
         if let Some(p) = &self.precompact {
             p.validate()?;
@@ -99,7 +121,12 @@ pub(crate) fn pull_glue(scene: &Scene) -> Glue {
 }
 
 /// Runs the tensile test on `sim` (its current sample, no walls).
-pub fn run(scene: &Scene, sim: &mut Simulation, p: &TensileParams, quiet: bool) -> Result<Outcome, RunError> {
+pub fn run(
+    scene: &Scene,
+    sim: &mut Simulation,
+    p: &TensileParams,
+    quiet: bool,
+) -> Result<Outcome, RunError> {
     let t0 = Instant::now();
     let m = sim.material.clone();
     let r = m.radius;
@@ -113,14 +140,22 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &TensileParams, quiet: bool) 
     let s0 = sim.to_sample(Default::default());
     let phi0 = observe::phi_bulk(&s0, &m, observe::DEFAULT_INSET_RADII);
     let nc0 = sim.coordination_number();
-    let side = WallModifiers { compression: 1.0, rolling: 0.0, sliding: 0.0, twisting: 1.0 };
+    let side = WallModifiers {
+        compression: 1.0,
+        rolling: 0.0,
+        sliding: 0.0,
+        twisting: 1.0,
+    };
     let bx = box_walls::fit_box(&sim.pos, &m, p.gap_radii, p.side_walls, side)?;
     let area = bx.base_area();
     let phi_box0 = box_walls::phi_box(sim.len(), &m, &bx.size);
     sim.set_walls(bx.walls.clone())?;
     let per_wall = p.push.per_wall(phi0, r);
-    let push_steps_est = (per_wall / (p.push.speed_cm_s * sim.dt)).round() as u64 + p.push.hold_steps;
-    let pull_steps = (p.pull_distance_um * crate::material::CM_PER_UM / (p.pull_speed_cm_s * sim.dt)).ceil() as u64;
+    let push_steps_est =
+        (per_wall / (p.push.speed_cm_s * sim.dt)).round() as u64 + p.push.hold_steps;
+    let pull_steps = (p.pull_distance_um * crate::material::CM_PER_UM
+        / (p.pull_speed_cm_s * sim.dt))
+        .ceil() as u64;
     let pb = crate::run::progress_bar(push_steps_est + pull_steps, &scene.scene.name, quiet);
     let push_steps = push_plates(sim, per_wall, p.push.speed_cm_s, p.push.hold_steps, &pb)?;
     let wall_contacts_push = sim.wall_contacts();
@@ -131,14 +166,29 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &TensileParams, quiet: bool) 
     sim.walls[TOP].glue = true;
     sim.set_glue(Some(glue))?;
     let start = sim.to_sample(Default::default());
-    let touching = |sim: &Simulation, k: usize| sim.pos.iter().filter(|x| sim.walls[k].distance(x) < r).count();
+    let touching = |sim: &Simulation, k: usize| {
+        sim.pos
+            .iter()
+            .filter(|x| sim.walls[k].distance(x) < r)
+            .count()
+    };
     let (touch_top, touch_bottom) = (touching(sim, TOP), touching(sim, BOTTOM));
     let (bottom0, top0) = (sim.walls[BOTTOM].position.y, sim.walls[TOP].position.y);
     let (made0, broken0) = (sim.ledger.contacts_made, sim.ledger.contacts_broken);
     let diss0 = dissipation(&sim.ledger);
     let unit = m.energy_unit();
     let ledger = sim.effects.ledger;
-    let mut cols = vec!["time_s", "displacement_um", "gap_um", "tension_top_Pa", "tension_bottom_Pa", "tension_mean_Pa", "n_c", "contacts_broken", "contacts_made"];
+    let mut cols = vec![
+        "time_s",
+        "displacement_um",
+        "gap_um",
+        "tension_top_Pa",
+        "tension_bottom_Pa",
+        "tension_mean_Pa",
+        "n_c",
+        "contacts_broken",
+        "contacts_made",
+    ];
     if ledger {
         cols.extend(DISSIPATION_COLUMNS);
     }
@@ -146,11 +196,14 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &TensileParams, quiet: bool) 
     sim.walls[TOP].velocity = V3::new(0.0, p.pull_speed_cm_s, 0.0);
     let t_pull = sim.time;
     let mut block = BlockMean::new(2);
+    let mut ever_broken = vec![false; start.contacts.len()];
     let (mut xs, mut tops, mut bots) = (Vec::new(), Vec::new(), Vec::new());
     let mut max_mean = f64::NEG_INFINITY;
     let mut below_since: Option<f64> = None;
     let mut stopped_early = false;
-    let tension = |sim: &Simulation, k: usize| sim.walls[k].force.dot(&sim.walls[k].normal) / area * PA_PER_BA;
+    let tension = |sim: &Simulation, k: usize| {
+        sim.walls[k].force.dot(&sim.walls[k].normal) / area * PA_PER_BA
+    };
     for k in 1..=pull_steps {
         sim.step()?;
         // [P] §4.1: the normal component of the force on each plate; positive = tension.
@@ -175,6 +228,7 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &TensileParams, quiet: bool) 
                 row.extend(d.iter().zip(&diss0).map(|(a, b)| (a - b) / unit));
             }
             series.push(row);
+            strength::mark_broken(&start, &sim.to_sample(Default::default()), &mut ever_broken);
             xs.push(disp);
             tops.push(v[0]);
             bots.push(v[1]);
@@ -195,8 +249,20 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &TensileParams, quiet: bool) 
     }
     pb.finish_and_clear();
     let end = sim.to_sample(Default::default());
+    strength::mark_broken(&start, &end, &mut ever_broken);
     let zone = p.plate_zone_radii * r;
-    let rupture = strength::locate_rupture(&start, &end, r, bottom0, top0, sim.walls[BOTTOM].position.y, sim.walls[TOP].position.y, 1.2 * r, zone);
+    let rupture = strength::locate_rupture(
+        &start,
+        &ever_broken,
+        &end,
+        r,
+        bottom0,
+        top0,
+        sim.walls[BOTTOM].position.y,
+        sim.walls[TOP].position.y,
+        1.2 * r,
+        zone,
+    );
     let st = strength::extract(&xs, &tops, &bots, p.peak_smoothing_um, p.plate);
     let wall = t0.elapsed().as_secs_f64();
     let mut s = crate::run::base_summary(scene, sim, sim.steps, wall);
@@ -218,8 +284,14 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &TensileParams, quiet: bool) 
     s.set("coordination_number", nc0);
     s.set("coordination_number_after_push", nc_push);
     s.set("coordination_number_final", sim.coordination_number());
-    s.set("base_area_um2", area / (crate::material::CM_PER_UM * crate::material::CM_PER_UM));
-    s.set("sample_size_um", vec![um(bx.size.x), um(bx.size.y), um(bx.size.z)]);
+    s.set(
+        "base_area_um2",
+        area / (crate::material::CM_PER_UM * crate::material::CM_PER_UM),
+    );
+    s.set(
+        "sample_size_um",
+        vec![um(bx.size.x), um(bx.size.y), um(bx.size.z)],
+    );
     s.set("gap_at_pull_start_um", um(top0 - bottom0));
     s.set("push_distance_per_wall_um", um(per_wall));
     s.set("push_steps", push_steps);
@@ -234,19 +306,35 @@ pub fn run(scene: &Scene, sim: &mut Simulation, p: &TensileParams, quiet: bool) 
     s.set("glue_kappa_max", glue.kappa_max);
     s.set("glue_distance_radii", glue.distance_radii);
     s.set("rupture_separated", rupture.separated);
+    s.set(
+        "broken_bonds_per_half_radius_layer",
+        rupture.broken_histogram.clone(),
+    );
     s.set("rupture_height_fraction", rupture.height_fraction);
     s.set("rupture_plate_distance_um", um(rupture.plate_distance));
     s.set("rupture_at_plate", rupture.at_plate);
     s.set("rupture_crossing_bonds", rupture.crossing_bonds as u64);
     // n bonds × F_c (projected on the pull axis) / area: what the crack should need.
-    s.set("rupture_bond_strength_Pa", rupture.crossing_projection * m.pair.f_c * m.normal_modifier / area * PA_PER_BA);
+    s.set(
+        "rupture_bond_strength_Pa",
+        rupture.crossing_projection * m.pair.f_c * m.normal_modifier / area * PA_PER_BA,
+    );
     s.set("contacts_broken", sim.ledger.contacts_broken - broken0);
     s.set("contacts_made", sim.ledger.contacts_made - made0);
     if ledger {
         let d = dissipation(&sim.ledger);
-        for (name, (a, b)) in ["rolling", "sliding", "twisting", "damping", "contact", "wall", "total"].iter().zip(d.iter().zip(&diss0)) {
+        for (name, (a, b)) in [
+            "rolling", "sliding", "twisting", "damping", "contact", "wall", "total",
+        ]
+        .iter()
+        .zip(d.iter().zip(&diss0))
+        {
             s.set(&format!("dissipated_{name}_J"), (a - b) * J_PER_ERG);
         }
     }
-    Ok(Outcome { summary: s, series, tables: Vec::new() })
+    Ok(Outcome {
+        summary: s,
+        series,
+        tables: Vec::new(),
+    })
 }
