@@ -7,8 +7,8 @@ use crate::material::JkrConstants;
 /// iterations suffice everywhere, the pull-off point included).
 pub const MAX_NEWTON_ITERATIONS: u32 = 60;
 /// Relative Newton step below which the iteration stops; quadratic convergence puts the
-/// iterate after such a step at round-off (~1e-16).
-pub const NEWTON_TOLERANCE: f64 = 1e-8;
+/// iterate after such a step at ~1e-14.
+pub const NEWTON_TOLERANCE: f64 = 1e-7;
 
 /// Overlap for a given contact radius, δ/δ₀ = 3α² − 2α^{1/2} with α = a/a₀
 /// (Wada et al. 2007 Eq. 4; md-model §2).
@@ -18,10 +18,13 @@ pub fn overlap_from_radius(c: &JkrConstants, a: f64) -> f64 {
     c.delta0 * (3.0 * alpha * alpha - 2.0 * alpha.sqrt())
 }
 
-/// s_c = √(a_c/a₀) = 6^{−1/3}, the turning point of δ(a) at the pull-off point.
+/// s_c = √(a_c/a₀) = 6^{−1/3}, the turning point of δ(a) at the pull-off point
+/// (a constant: `powf` is not evaluated at compile time; checked in the tests).
+const S_C: f64 = 0.550_321_208_149_104_5;
+
 #[inline]
 fn s_c() -> f64 {
-    6f64.powf(-1.0 / 3.0)
+    S_C
 }
 
 /// Newton for w = s − s_c ≥ 0, s = √(a/a₀), from the JKR relation
@@ -64,10 +67,15 @@ fn newton(du: f64, mut w: f64) -> (f64, u32) {
 const SEED_NODES: usize = 4096;
 const SEED_T_MAX: f64 = 8.0;
 
-/// 1 − u_c = 1 + δ_c/δ₀ = 1 + 3/(2·6^{1/3}).
+/// 1 − u_c = 1 + δ_c/δ₀ = 1 + 3/(2·6^{1/3}) (checked in the tests).
+const SPAN: f64 = 1.825_481_812_223_656_7;
+
+/// 6^{1/3} (checked in the tests).
+const CBRT_6: f64 = 1.817_120_592_832_139_7;
+
 #[inline]
 fn span() -> f64 {
-    1.0 + 1.5 / 6f64.cbrt()
+    SPAN
 }
 
 /// Seed without the table: w₀ = √(Δu/(18 s_c²)) (the leading term), which lies right of
@@ -97,7 +105,7 @@ fn seed_table() -> &'static [f64] {
 
 /// s = √(a/a₀) for the overlap `delta`, clamped to δ ≥ −δ_c, and the Newton iterations
 /// used, seeded by the interpolated table (or the leading-order seed beyond it).
-#[inline]
+#[inline(always)]
 pub fn solve(c: &JkrConstants, delta: f64) -> (f64, u32) {
     let du = ((delta + c.delta_c) / c.delta0).max(0.0);
     let pos = (du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX);
@@ -160,7 +168,7 @@ pub fn potential_s(c: &JkrConstants, s: f64) -> f64 {
     // U = 4·6^{1/3} F_c δ_c α²[(4/5)α³ − (4/3)α^{3/2} + 1/3] with α = s².
     let s2 = s * s;
     let s3 = s2 * s;
-    4.0 * 6f64.cbrt() * c.f_c * c.delta_c * s2 * s2 * (0.8 * s3 * s3 - 4.0 / 3.0 * s3 + 1.0 / 3.0)
+    4.0 * CBRT_6 * c.f_c * c.delta_c * s2 * s2 * (0.8 * s3 * s3 - 4.0 / 3.0 * s3 + 1.0 / 3.0)
 }
 
 /// Normal force F(a) = F_c(4α³ − 4α^{3/2}) [dyn], positive = repulsive
@@ -295,6 +303,15 @@ mod tests {
             mean <= 1.6,
             "mean Newton iterations from the table seed: {mean}"
         );
+    }
+
+    #[test]
+    fn hard_coded_constants_match_their_formulas() {
+        assert!((S_C - 6f64.powf(-1.0 / 3.0)).abs() < 1e-16);
+        assert!((CBRT_6 - 6f64.cbrt()).abs() < 1e-15);
+        assert!((SPAN - (1.0 + 1.5 / 6f64.cbrt())).abs() < 1e-15);
+        let c = pair();
+        assert!((SPAN - (1.0 + c.delta_c / c.delta0)).abs() < 1e-14);
     }
 
     #[test]
