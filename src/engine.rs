@@ -380,6 +380,11 @@ impl Simulation {
         self.pairs.active_count()
     }
 
+    /// Number of pair candidates in the Verlet list (active contacts included).
+    pub fn candidates(&self) -> usize {
+        self.pairs.len()
+    }
+
     /// Number of active wall contacts.
     pub fn wall_contacts(&self) -> usize {
         self.wall_list.active.iter().filter(|&&a| a).count()
@@ -466,26 +471,6 @@ impl Simulation {
         self.ref_pos.clone_from(&self.pos);
         self.ref_walls = self.walls.iter().map(|w| w.position).collect();
         self.rebuilds += 1;
-    }
-
-    /// Largest squared displacement since the last rebuild; +∞ if a position is not finite.
-    fn max_displacement2(&self) -> f64 {
-        let parts: Vec<f64> = self
-            .pos
-            .par_chunks(GRAIN_CHUNK)
-            .zip(self.ref_pos.par_chunks(GRAIN_CHUNK))
-            .map(|(a, b)| {
-                a.iter().zip(b).fold(0.0f64, |m, (x, y)| {
-                    let d = (x - y).norm_squared();
-                    if d.is_finite() {
-                        m.max(d)
-                    } else {
-                        f64::INFINITY
-                    }
-                })
-            })
-            .collect();
-        parts.into_iter().fold(0.0, f64::max)
     }
 
     fn glue_planes(&self) -> Vec<(V3, V3)> {
@@ -724,26 +709,35 @@ impl Simulation {
         let dt = self.dt;
         let inv_m = 1.0 / self.material.mass;
         let kin = &self.kinematic[..];
-        // Predictor (md-model §5.1 step 1).
-        self.pos
+        // Predictor (md-model §5.1 step 1), fused with the largest squared displacement
+        // since the last rebuild (+∞ for a non-finite position).
+        let ref_pos = &self.ref_pos;
+        let parts: Vec<f64> = self
+            .pos
             .par_chunks_mut(GRAIN_CHUNK)
             .zip(self.vel.par_chunks(GRAIN_CHUNK))
             .zip(self.force.par_chunks(GRAIN_CHUNK))
             .enumerate()
-            .for_each(|(c, ((x, v), f))| {
+            .map(|(c, ((x, v), f))| {
+                let mut m = 0.0f64;
                 for o in 0..x.len() {
-                    let acc = if kin[c * GRAIN_CHUNK + o] {
-                        V3::zeros()
-                    } else {
-                        f[o] * inv_m
-                    };
+                    let g = c * GRAIN_CHUNK + o;
+                    let acc = if kin[g] { V3::zeros() } else { f[o] * inv_m };
                     x[o] += dt * v[o] + 0.5 * dt * dt * acc;
+                    let d = (x[o] - ref_pos[g]).norm_squared();
+                    m = if d.is_finite() {
+                        m.max(d)
+                    } else {
+                        f64::INFINITY
+                    };
                 }
-            });
+                m
+            })
+            .collect();
+        let d2 = parts.into_iter().fold(0.0, f64::max);
         for w in self.walls.iter_mut() {
             w.position += dt * w.velocity;
         }
-        let d2 = self.max_displacement2();
         if !d2.is_finite() {
             let k = self
                 .pos
