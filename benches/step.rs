@@ -44,6 +44,34 @@ fn bench(c: &mut Criterion) {
             },
         ),
         ("jkr-only", Effects::none()),
+        (
+            "rolling-off",
+            Effects {
+                rolling: Spring::Off,
+                ..Effects::default()
+            },
+        ),
+        (
+            "sliding-off",
+            Effects {
+                sliding: Spring::Off,
+                ..Effects::default()
+            },
+        ),
+        (
+            "twisting-off",
+            Effects {
+                twisting: Spring::Off,
+                ..Effects::default()
+            },
+        ),
+        (
+            "damping-off",
+            Effects {
+                damping: dustcal::effects::Damping::None,
+                ..Effects::default()
+            },
+        ),
     ];
     let mut g = c.benchmark_group("step-20k");
     g.sample_size(20);

@@ -174,6 +174,17 @@ fn spring_response(which: &str) {
                 Box::new(|s: &Simulation| s.torque[1].norm() / s.material.radius),
             )
         }
+        "rolling" => {
+            fx.rolling = Spring::Inelastic;
+            // counter-rotation about z: pure rolling; torque = k_r R ξ_r
+            let r_red = m.pair.reduced_radius;
+            (
+                V3::z(),
+                1.0,
+                m.xi_roll_crit,
+                Box::new(move |s: &Simulation| s.torque[1].norm() / r_red),
+            )
+        }
         "twisting" => {
             fx.twisting = Spring::Inelastic;
             (
@@ -193,6 +204,7 @@ fn spring_response(which: &str) {
     // displacement per step: sliding r(θ1+θ2)·… = 2rθ... measure it from the response
     let (k, per_step) = match which {
         "sliding" => (m.k_slide, 2.0 * m.radius * w * sim.dt),
+        "rolling" => (m.k_roll, 2.0 * m.pair.reduced_radius * w * sim.dt),
         _ => (m.k_twist, 2.0 * w * sim.dt),
     };
     // elastic regime: response = k × displacement
@@ -207,7 +219,12 @@ fn spring_response(which: &str) {
         "{which}: elastic response {resp:e} vs k·D {:e}",
         k * disp
     );
-    assert!(sim.ledger.dissipated_sliding + sim.ledger.dissipated_twisting == 0.0);
+    assert!(
+        sim.ledger.dissipated_sliding
+            + sim.ledger.dissipated_twisting
+            + sim.ledger.dissipated_rolling
+            == 0.0
+    );
     // past the threshold: saturated, dissipating k ξ_crit (|D| − ξ_crit)
     let n_tot = ((5.0 * crit) / per_step) as u64;
     for _ in n_el..n_tot {
@@ -220,7 +237,9 @@ fn spring_response(which: &str) {
         "{which}: saturated response {resp:e} vs k·ξc {:e}",
         k * crit
     );
-    let diss = sim.ledger.dissipated_sliding + sim.ledger.dissipated_twisting;
+    let diss = sim.ledger.dissipated_sliding
+        + sim.ledger.dissipated_twisting
+        + sim.ledger.dissipated_rolling;
     let want = k * crit * (disp - crit);
     assert!(
         (diss / want - 1.0).abs() < 1e-2,
@@ -231,6 +250,11 @@ fn spring_response(which: &str) {
 #[test]
 fn sliding_spring_linear_then_saturated() {
     spring_response("sliding");
+}
+
+#[test]
+fn rolling_spring_linear_then_saturated() {
+    spring_response("rolling");
 }
 
 #[test]
