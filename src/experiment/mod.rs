@@ -82,6 +82,11 @@ impl Push {
         }
     }
 
+    /// Steps the push phase takes at Δt = `dt` (travel `per_wall` [cm], then the hold).
+    pub fn estimated_steps(&self, per_wall: f64, dt: f64) -> u64 {
+        (per_wall / (self.speed_cm_s * dt)).round() as u64 + self.hold_steps
+    }
+
     pub fn validate(&self, key: &str) -> Result<(), InputError> {
         if let Some(d) = self.distance_radii
             && !(d.is_finite() && d >= 0.0)
@@ -132,6 +137,27 @@ pub(crate) fn push_plates(
 }
 
 /// Checks a positive finite quantity.
+/// Validates the plate-force averaging window and the peak smoothing width shared by the
+/// tensile and shear tests.
+pub(crate) fn validate_averaging(
+    window_steps: u64,
+    peak_smoothing_um: f64,
+) -> Result<(), InputError> {
+    if window_steps == 0 {
+        return Err(InputError::invalid(
+            "experiment.window_steps",
+            "must be at least 1 step",
+        ));
+    }
+    if !(peak_smoothing_um.is_finite() && peak_smoothing_um >= 0.0) {
+        return Err(InputError::invalid(
+            "experiment.peak_smoothing_um",
+            "must be a non-negative width in µm (0 = no smoothing)",
+        ));
+    }
+    Ok(())
+}
+
 pub(crate) fn positive(key: &str, v: f64, fix: &str) -> Result<(), InputError> {
     if v.is_finite() && v > 0.0 {
         Ok(())

@@ -77,18 +77,7 @@ impl ShearParams {
             )?;
         }
         self.push.validate("experiment.push")?;
-        if self.window_steps == 0 {
-            return Err(InputError::invalid(
-                "experiment.window_steps",
-                "must be at least 1 step",
-            ));
-        }
-        if !(self.peak_smoothing_um.is_finite() && self.peak_smoothing_um >= 0.0) {
-            return Err(InputError::invalid(
-                "experiment.peak_smoothing_um",
-                "must be a non-negative width in µm",
-            ));
-        }
+        super::validate_averaging(self.window_steps, self.peak_smoothing_um)?;
         if let Some(p) = &self.precompact {
             p.validate()?;
         }
@@ -123,7 +112,7 @@ pub fn run(
     let shear_steps = p.steps.unwrap_or_else(|| {
         (p.shear_distance_um * CM_PER_UM / (p.shear_speed_cm_s * sim.dt)).ceil() as u64
     });
-    let push_est = (per_wall / (p.push.speed_cm_s * sim.dt)).round() as u64 + p.push.hold_steps;
+    let push_est = p.push.estimated_steps(per_wall, sim.dt);
     let pb = crate::run::progress_bar(push_est + shear_steps, &scene.scene.name, quiet);
     let push_steps = push_plates(sim, per_wall, p.push.speed_cm_s, p.push.hold_steps, &pb)?;
     sim.reset_contacts()?;

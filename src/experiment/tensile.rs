@@ -88,18 +88,7 @@ impl TensileParams {
                 "must be a non-negative number of radii (default 1e-4)",
             ));
         }
-        if self.window_steps == 0 {
-            return Err(InputError::invalid(
-                "experiment.window_steps",
-                "must be at least 1 step",
-            ));
-        }
-        if !(self.peak_smoothing_um.is_finite() && self.peak_smoothing_um >= 0.0) {
-            return Err(InputError::invalid(
-                "experiment.peak_smoothing_um",
-                "must be a non-negative width in µm (0 = no smoothing)",
-            ));
-        }
+        super::validate_averaging(self.window_steps, self.peak_smoothing_um)?;
         if let Some(f) = self.stop_below_fraction
             && !(f > 0.0 && f < 1.0)
         {
@@ -151,8 +140,7 @@ pub fn run(
     let phi_box0 = box_walls::phi_box(sim.len(), &m, &bx.size);
     sim.set_walls(bx.walls.clone())?;
     let per_wall = p.push.per_wall(phi0, r);
-    let push_steps_est =
-        (per_wall / (p.push.speed_cm_s * sim.dt)).round() as u64 + p.push.hold_steps;
+    let push_steps_est = p.push.estimated_steps(per_wall, sim.dt);
     let pull_steps = (p.pull_distance_um * crate::material::CM_PER_UM
         / (p.pull_speed_cm_s * sim.dt))
         .ceil() as u64;
