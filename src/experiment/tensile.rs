@@ -28,6 +28,12 @@ pub struct TensileParams {
     pub pull_speed_cm_s: f64,
     /// Distance the top plate travels [µm].
     pub pull_distance_um: f64,
+    /// Displacement over which the top plate accelerates linearly from rest to the pull
+    /// speed [µm]; 0 = the paper's constant speed from the first step. A velocity step
+    /// launches a stress wave of ρ c v (acoustic impedance × speed), kPa-sized at 10 cm/s
+    /// in compact cakes, which can pass for the peak; a ramp longer than the wave's transit
+    /// (t_r = 2 d_r / v ≫ L / c) removes it (docs/experiments.md, "Start of the pull").
+    pub pull_ramp_um: f64,
     /// Push phase (`[experiment.push]`).
     pub push: Push,
     /// Side walls during push and pull (frictionless, adhesive: md-model §4.6).
@@ -57,6 +63,7 @@ impl Default for TensileParams {
         Self {
             pull_speed_cm_s: 10.0,
             pull_distance_um: 10.0,
+            pull_ramp_um: 0.0,
             push: Push::default(),
             side_walls: true,
             gap_radii: box_walls::DEFAULT_GAP_RADII,
@@ -83,6 +90,12 @@ impl TensileParams {
             self.pull_distance_um,
             "give the pull distance in µm",
         )?;
+        if !(self.pull_ramp_um.is_finite() && self.pull_ramp_um >= 0.0) {
+            return Err(InputError::invalid(
+                "experiment.pull_ramp_um",
+                "must be a non-negative displacement in µm (0 = constant speed from the start)",
+            ));
+        }
         self.push.validate("experiment.push")?;
         if !(self.gap_radii.is_finite() && self.gap_radii >= 0.0) {
             return Err(InputError::invalid(
@@ -181,6 +194,21 @@ fn touching(sim: &Simulation, k: usize) -> u64 {
         .count() as u64
 }
 
+impl TensileSpec {
+    /// Speed of the top plate during pull step `k` (0-based) at Δt = `dt` [cm s⁻¹]: the
+    /// pull speed, or a linear ramp from rest over the first `pull_ramp_um` (evaluated at
+    /// the step's mid-time, so the ramp travels d_r to within one step's travel).
+    fn pull_speed(&self, k: u64, dt: f64) -> f64 {
+        let p = &self.0;
+        let v = p.pull_speed_cm_s;
+        let ramp_time = 2.0 * p.pull_ramp_um * crate::material::CM_PER_UM / v;
+        if ramp_time <= 0.0 {
+            return v;
+        }
+        v * ((k as f64 + 0.5) * dt / ramp_time).min(1.0)
+    }
+}
+
 impl PlateSpec for TensileSpec {
     type Main = Pull;
     const NAME: &'static str = "tensile";
@@ -201,7 +229,11 @@ impl PlateSpec for TensileSpec {
     }
 
     fn main_steps(&self, dt: f64) -> u64 {
-        (self.0.pull_distance_um * crate::material::CM_PER_UM / (self.0.pull_speed_cm_s * dt))
+        // With a ramp of duration t_r = 2 d_r / v the plate is at v (t − t_r / 2) after
+        // t ≥ t_r, so travelling D takes (D + d_r) / v.
+        let p = &self.0;
+        ((p.pull_distance_um + p.pull_ramp_um) * crate::material::CM_PER_UM
+            / (p.pull_speed_cm_s * dt))
             .ceil() as u64
     }
 
@@ -241,7 +273,7 @@ impl PlateSpec for TensileSpec {
             stopped_early: false,
             series: Series::new(&cols),
         };
-        sim.walls[TOP].velocity = V3::new(0.0, self.0.pull_speed_cm_s, 0.0);
+        sim.walls[TOP].velocity = V3::new(0.0, self.pull_speed(0, sim.dt), 0.0);
         pull
     }
 
@@ -256,6 +288,7 @@ impl PlateSpec for TensileSpec {
         if pull.stopped_early || pull.k >= n {
             return Ok(false);
         }
+        sim.walls[TOP].velocity = V3::new(0.0, self.pull_speed(pull.k, sim.dt), 0.0);
         sim.step()?;
         pull.k += 1;
         let k = pull.k;
@@ -355,6 +388,7 @@ impl PlateSpec for TensileSpec {
         s.set("grains_touching_bottom_at_pull_start", pull.touch_bottom);
         s.set("pull_steps", pull.k);
         s.set("pull_speed_cm_s", p.pull_speed_cm_s);
+        s.set("pull_ramp_um", p.pull_ramp_um);
         s.set("pull_distance_um", um(sim.walls[TOP].position.y - top0));
         s.set("pull_time_s", sim.time - pull.t_pull);
         s.set("stopped_early", pull.stopped_early);
@@ -385,5 +419,69 @@ impl PlateSpec for TensileSpec {
             }
         }
         pull.series
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Distance the top plate travels in the pull's `main_steps` [µm].
+    fn travel_um(p: &TensileParams, dt: f64) -> f64 {
+        let spec = TensileSpec(p.clone());
+        let n = spec.main_steps(dt);
+        (0..n).map(|k| spec.pull_speed(k, dt) * dt).sum::<f64>() / crate::material::CM_PER_UM
+    }
+
+    #[test]
+    fn ramped_pull_travels_the_pull_distance() {
+        let dt = 2e-10; // [s]
+        for ramp in [0.0, 0.05, 0.3, 1.0] {
+            let p = TensileParams {
+                pull_speed_cm_s: 10.0,
+                pull_distance_um: 2.0,
+                pull_ramp_um: ramp,
+                ..Default::default()
+            };
+            // One step moves the plate v Δt = 2e-5 µm: the travel is D to within a step.
+            let d = travel_um(&p, dt);
+            assert!((d - 2.0).abs() < 5e-5, "ramp {ramp} µm: travelled {d} µm");
+            let spec = TensileSpec(p);
+            let v_end = spec.pull_speed(spec.main_steps(dt) - 1, dt);
+            assert_eq!(
+                v_end, 10.0,
+                "ramp {ramp} µm: the plate ends at the pull speed"
+            );
+        }
+    }
+
+    #[test]
+    fn ramp_starts_from_rest_and_is_linear() {
+        let dt = 2e-10;
+        let spec = TensileSpec(TensileParams {
+            pull_speed_cm_s: 10.0,
+            pull_ramp_um: 0.5,
+            ..Default::default()
+        });
+        // t_r = 2 d_r / v = 1e-5 s = 50 000 steps.
+        let v0 = spec.pull_speed(0, dt);
+        assert!(v0 > 0.0 && v0 < 1e-3, "first step at {v0} cm/s");
+        let mid = spec.pull_speed(24_999, dt);
+        assert!((mid - 5.0).abs() < 1e-3, "half the ramp: {mid} cm/s");
+        assert_eq!(spec.pull_speed(50_000, dt), 10.0);
+        assert_eq!(
+            TensileSpec(TensileParams::default()).pull_speed(0, dt),
+            10.0
+        );
+    }
+
+    #[test]
+    fn negative_ramp_is_refused_by_name() {
+        let p = TensileParams {
+            pull_ramp_um: -1.0,
+            ..Default::default()
+        };
+        let e = p.validate().unwrap_err().to_string();
+        assert!(e.contains("experiment.pull_ramp_um"), "{e}");
     }
 }
