@@ -166,8 +166,14 @@ impl NeighborList {
         }
         let mut fill = counts.clone();
         let mut items = vec![0u32; n];
+        // Positions in cell order, so that the scan over one cell reads contiguous memory
+        // instead of gathering pos[j] (the candidate order stays: cells in lexicographic
+        // order, particles in index order within a cell).
+        let mut spos = vec![Vector3::zeros(); n];
         for (i, &c) in cells.iter().enumerate() {
-            items[fill[c] as usize] = i as u32;
+            let k = fill[c] as usize;
+            items[k] = i as u32;
+            spos[k] = pos[i];
             fill[c] += 1;
         }
         self.cell_start = counts;
@@ -176,10 +182,31 @@ impl NeighborList {
         self.lists.truncate(n_query);
         let r2 = radius * radius;
         let (cs, ci) = (&self.cell_start, &self.cell_items);
+        let periodic = per.any();
+        // A cell is skipped only when its gap exceeds the radius by a relative 1e-8, far
+        // beyond the round-off of the cell bounds, so the candidate set is exactly that of
+        // the full 27-cell scan.
+        let r2_skip = r2 * (1.0 + 1e-8);
         self.lists.par_iter_mut().enumerate().for_each(|(i, list)| {
             list.clear();
             let xi = pos[i];
             let c = cell_of(&xi);
+            // Squared distance from x_i to the slab of the neighbouring cell row −1/0/+1 along
+            // each axis (0 for the own row); a cell farther than the radius holds no candidate
+            // and is skipped (on a periodic axis the wrapped cell is not skipped).
+            // A clamped coordinate (a far particle folded into an edge cell) lies outside its
+            // cell: then the gap test is off for that particle.
+            let mut gap2 = [[0.0f64; 3]; 3];
+            let mut inside = true;
+            for k in 0..dim {
+                if !per.on[k] {
+                    let below = xi[k] - (lo[k] + c[k] as f64 * cell[k]);
+                    let above = lo[k] + (c[k] + 1) as f64 * cell[k] - xi[k];
+                    inside &= below >= 0.0 && above >= 0.0;
+                    gap2[k][0] = if below > 0.0 { below * below } else { 0.0 };
+                    gap2[k][2] = if above > 0.0 { above * above } else { 0.0 };
+                }
+            }
             let mut range = [[0isize; 3]; 3];
             for (k, r) in range.iter_mut().enumerate() {
                 *r = if k < dim { [-1, 0, 1] } else { [0, 0, 0] };
@@ -192,8 +219,10 @@ impl NeighborList {
                         let d = [dx, dy, dz];
                         let mut cc = [0usize; 3];
                         let mut ok = true;
+                        let mut g2 = 0.0;
                         for k in 0..3 {
                             let v = c[k] as isize + d[k];
+                            g2 += gap2[k][(d[k] + 1) as usize];
                             if v < 0 || v >= nc[k] as isize {
                                 if per.on[k] {
                                     cc[k] = v.rem_euclid(nc[k] as isize) as usize;
@@ -204,7 +233,7 @@ impl NeighborList {
                                 cc[k] = v as usize;
                             }
                         }
-                        if !ok {
+                        if !ok || (inside && g2 >= r2_skip) {
                             continue;
                         }
                         let f = flat(cc);
@@ -217,16 +246,32 @@ impl NeighborList {
                 }
             }
             visited[..nv].sort_unstable();
-            for &f in &visited[..nv] {
-                for &j in &ci[cs[f] as usize..cs[f + 1] as usize] {
-                    if j as usize == i {
-                        continue;
-                    }
-                    let d = per.min_image(xi - pos[j as usize]);
-                    if d.norm_squared() < r2 {
-                        list.push(j);
-                    }
+            // Cells adjacent in the flat order are adjacent in `cell_items`: scan each run of
+            // consecutive cells as one range (same order as cell by cell).
+            let mut v = 0;
+            while v < nv {
+                let mut w = v + 1;
+                while w < nv && visited[w] == visited[w - 1] + 1 {
+                    w += 1;
                 }
+                let (s, e) = (cs[visited[v]] as usize, cs[visited[w - 1] + 1] as usize);
+                v = w;
+                // Branch-free compaction: every index is written, only the accepted ones
+                // advance the end (a kept/rejected branch would be mispredicted often).
+                let start = list.len();
+                list.resize(start + (e - s), 0);
+                let buf = &mut list[start..];
+                let mut k = 0;
+                for (&j, &xj) in ci[s..e].iter().zip(&spos[s..e]) {
+                    let d = if periodic {
+                        per.min_image(xi - xj)
+                    } else {
+                        xi - xj
+                    };
+                    buf[k] = j;
+                    k += (d.norm_squared() < r2 && j as usize != i) as usize;
+                }
+                list.truncate(start + k);
             }
         });
     }
@@ -235,6 +280,46 @@ impl NeighborList {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn open_3d_search_with_cell_skipping_matches_brute_force() {
+        // 3D, no periodic axis: the slab-gap skip of far cells must keep every candidate,
+        // also for particles on cell faces (lattice points at multiples of the radius) and
+        // with a far outlier that coarsens the grid and is clamped into an edge cell.
+        let mut s = 99u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let radius = 0.25;
+        let mut pos: Vec<Vector3<f64>> = (0..600)
+            .map(|_| Vector3::new(rnd(), rnd(), 1.5 * rnd()))
+            .collect();
+        for i in 0..5 {
+            for j in 0..5 {
+                pos.push(Vector3::new(i as f64 * radius, j as f64 * radius, 0.5));
+            }
+        }
+        for far in [None, Some(Vector3::new(40.0, -30.0, 25.0))] {
+            let mut p = pos.clone();
+            p.extend(far);
+            let mut nl = NeighborList::default();
+            nl.build(3, &p, p.len(), radius, &Periodic::default());
+            for i in 0..p.len() {
+                let mut want: Vec<u32> = (0..p.len() as u32)
+                    .filter(|&j| {
+                        j as usize != i && (p[i] - p[j as usize]).norm_squared() < radius * radius
+                    })
+                    .collect();
+                let mut got = nl.of(i).to_vec();
+                got.sort_unstable();
+                want.sort_unstable();
+                assert_eq!(got, want, "particle {i}, outlier {far:?}");
+            }
+        }
+    }
 
     #[test]
     fn matches_brute_force_with_periodic_axis() {

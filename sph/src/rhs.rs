@@ -116,9 +116,71 @@ fn corrected_inverse<const D: usize>(mut m: Matrix3<f64>, clamp: f64) -> Matrix3
     }
 }
 
+/// The fields of a neighbour b that the pair loop reads, packed into one 152-byte record
+/// (instead of seven arrays: one bounds check and one contiguous load per pair).
+#[derive(Debug, Clone, Copy)]
+struct Nb {
+    /// Position (m).
+    pos: Vector3<f64>,
+    /// Smoothing length (m).
+    h: f64,
+    /// Velocity (m/s).
+    vel: Vector3<f64>,
+    /// Mass (kg, or kg/m in 2D).
+    m: f64,
+    /// Density (kg/m³).
+    rho: f64,
+    /// Sound speed (m/s).
+    c: f64,
+    /// σ/ρ² (Pa m⁶/kg²).
+    sr: Matrix3<f64>,
+}
+
+/// How the separation of a pair is formed (selected once per call, not per pair).
+const OPEN: u8 = 0;
+/// Fixed periodic box: minimum image.
+const PERIODIC: u8 = 1;
+/// Deforming periodic box: minimum image and shifted image velocity.
+const DEFORMING: u8 = 2;
+
 /// Evaluate the derivatives of the first `out.len()` (free) particles.
 pub fn rhs<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const XS: bool>(
     f: &Frame,
+    nl: &NeighborList,
+    par: &RhsParams,
+    out: &mut [Deriv],
+) {
+    let nb: Vec<Nb> = (0..f.pos.len())
+        .into_par_iter()
+        .map(|b| Nb {
+            pos: f.pos[b],
+            h: f.h[b],
+            vel: f.vel[b],
+            m: f.m[b],
+            rho: f.rho[b],
+            c: f.c[b],
+            sr: f.sr[b],
+        })
+        .collect();
+    if par.deforming {
+        gather::<D, K, CORR, AS, XS, DEFORMING>(f, &nb, nl, par, out);
+    } else if par.per.any() {
+        gather::<D, K, CORR, AS, XS, PERIODIC>(f, &nb, nl, par, out);
+    } else {
+        gather::<D, K, CORR, AS, XS, OPEN>(f, &nb, nl, par, out);
+    }
+}
+
+fn gather<
+    const D: usize,
+    K: Kernel,
+    const CORR: bool,
+    const AS: bool,
+    const XS: bool,
+    const SEP: u8,
+>(
+    f: &Frame,
+    nb: &[Nb],
     nl: &NeighborList,
     par: &RhsParams,
     out: &mut [Deriv],
@@ -139,24 +201,27 @@ pub fn rhs<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const XS
         let mut wall_acc = [Vector3::zeros(); MAX_WALLS];
         for &bj in nl.of(a) {
             let b = bj as usize;
-            let (dx, vb) = if par.deforming {
-                // Deforming periodic box: the image x_b + n L moves with v_b + n dL/dt.
-                let (d, n) = par.per.min_image_shift(xa - f.pos[b]);
-                let rate = Vector3::from(par.per.rate);
-                (d, f.vel[b] + n.component_mul(&rate))
-            } else {
-                (par.per.min_image(xa - f.pos[b]), f.vel[b])
+            let q = &nb[b];
+            let (dx, vb) = match SEP {
+                DEFORMING => {
+                    // Deforming periodic box: the image x_b + n L moves with v_b + n dL/dt.
+                    let (d, n) = par.per.min_image_shift(xa - q.pos);
+                    let rate = Vector3::from(par.per.rate);
+                    (d, q.vel + n.component_mul(&rate))
+                }
+                PERIODIC => (par.per.min_image(xa - q.pos), q.vel),
+                _ => (xa - q.pos, q.vel),
             };
             let r2 = dx.norm_squared();
-            let hb = 0.5 * (ha + f.h[b]);
+            let hb = 0.5 * (ha + q.h);
             if r2 >= 4.0 * hb * hb || r2 == 0.0 {
                 continue;
             }
             let r = r2.sqrt();
             // ∇_a W_ab = (x_a − x_b)/r dW/dr.
             let gw = dx * (K::dw::<D>(r, hb) / r);
-            let mb = f.m[b];
-            let rhob = f.rho[b];
+            let mb = q.m;
+            let rhob = q.rho;
             let vab = va - vb;
             let vg = vab.dot(&gw);
             // Continuity: dρ_a/dt = Σ m_b v_ab·∇W (sph-model §1.2).
@@ -173,12 +238,12 @@ pub fn rhs<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const XS
             let mut pi = 0.0;
             if vdx < 0.0 {
                 let mu = hb * vdx / (r2 + 0.01 * hb * hb);
-                let cbar = 0.5 * (ca + f.c[b]);
+                let cbar = 0.5 * (ca + q.c);
                 let rhobar = 0.5 * (rhoa + rhob);
                 pi = (-par.av_alpha * cbar * mu + par.av_beta * mu * mu) / rhobar;
                 maxmu = maxmu.max(-mu);
             }
-            let mut t = sra + f.sr[b];
+            let mut t = sra + q.sr;
             if AS {
                 // Gray, Monaghan & Swift 2001 Eq. 4.5: f^n (R_a + R_b), f = W(r)/W(Δp).
                 let fr = K::w::<D>(r, hb) / K::w::<D>(par.as_dp, hb);

@@ -396,7 +396,19 @@ impl<const D: usize> Sim<D> {
         &self.last
     }
 
-    fn rhs_params(&self) -> RhsParams {
+    /// The pair-loop input (particles followed by wall ghosts) of the last evaluation or
+    /// step stage (benchmarks and diagnostics; rebuilt by every `step`/`evaluate`).
+    pub fn frame(&self) -> &Frame {
+        &self.frame
+    }
+
+    /// The neighbour candidate lists of the last `step`/`evaluate` (indices into `frame()`).
+    pub fn neighbors(&self) -> &NeighborList {
+        &self.nl
+    }
+
+    /// The scalar parameters the right-hand side is evaluated with at the step start.
+    pub fn rhs_params(&self) -> RhsParams {
         RhsParams {
             av_alpha: self.num.av_alpha,
             av_beta: self.num.av_beta,
