@@ -8,17 +8,20 @@
 //! the in-process tests stop runs of every experiment after given steps (as a Ctrl-C
 //! would) and resume them. The whole file takes ≈ 40 s in release on 2 cores.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+mod common;
 
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use common::{Finished, opts, read_finished};
 use dustcal::checkpoint::{self, Policy};
 use dustcal::engine::{Simulation, time_step};
 use dustcal::error::RunError;
 use dustcal::experiment::box_walls;
 use dustcal::material::Material;
-use dustcal::run::{Resume, RunOptions, run_scene_with};
+use dustcal::run::{Resume, run_scene_with};
 use dustcal::scene::Scene;
 use dustcal::walls::WallModifiers;
 use nalgebra::Vector3;
@@ -37,57 +40,15 @@ fn scene_path() -> PathBuf {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dustcal-ckpt-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-/// What a finished run leaves: series bytes and summary.
-#[derive(Debug, Clone)]
-struct Result_ {
-    series: Vec<u8>,
-    summary: serde_json::Map<String, Value>,
-}
-
-fn read_result(dir: &Path) -> Result_ {
-    let summary: Value =
-        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).expect("summary.json"))
-            .expect("summary parses");
-    Result_ {
-        series: std::fs::read(dir.join("series.csv")).expect("series.csv"),
-        summary: summary.as_object().expect("an object").clone(),
-    }
+    common::tmp("ckpt", name)
 }
 
 /// Same series bytes and same summary values key by key (wall-clock keys excepted);
 /// also that the run did steps and the checkpoint is gone.
-fn assert_same(a: &Result_, b: &Result_, what: &str, dir: &Path) {
-    assert!(
-        a.series == b.series,
-        "{what}: series.csv differs from the uninterrupted run"
-    );
-    let keys = |r: &Result_| {
-        let mut k: Vec<String> = r
-            .summary
-            .keys()
-            .filter(|k| !WALL_CLOCK_KEYS.contains(&k.as_str()))
-            .cloned()
-            .collect();
-        k.sort();
-        k
-    };
-    assert_eq!(keys(a), keys(b), "{what}: summary keys differ");
-    for k in keys(a) {
-        assert_eq!(
-            a.summary[&k], b.summary[&k],
-            "{what}: summary key `{k}` differs"
-        );
-    }
+fn assert_same(a: &Finished, b: &Finished, what: &str, dir: &Path) {
+    let ck = dir.join(checkpoint::FILE_NAME);
+    common::assert_same_run(a, b, WALL_CLOCK_KEYS, what, &ck);
     assert!(a.summary["steps"].as_u64().unwrap() > 0);
-    assert!(
-        !dir.join(checkpoint::FILE_NAME).exists(),
-        "{what}: a finished run removes its checkpoint"
-    );
 }
 
 // ---------------------------------------------------------------------------------------
@@ -188,42 +149,24 @@ steps = 1
 // In-process: every experiment stopped at given steps and resumed gives the same result.
 // ---------------------------------------------------------------------------------------
 
-fn opts(resume: Resume, stop: Option<u64>) -> RunOptions {
-    RunOptions {
-        quiet: true,
-        checkpoint: Policy {
-            every_seconds: 0.0,
-            every_steps: None,
-            stop_after_steps: stop,
-        },
-        resume,
-        allow_other_build: false,
-    }
-}
-
 /// Runs `text` whole, then again stopped after each fraction of its steps and resumed;
 /// compares. Returns the total steps.
 fn staged(text: &str, name: &str, fractions: &[f64]) -> u64 {
     let scene = Scene::parse(text, Path::new(name)).unwrap();
     let whole = tmp(&format!("{name}-whole"));
     run_scene_with(&scene, &whole, &opts(Resume::Refuse, None)).unwrap();
-    let reference = read_result(&whole);
+    let reference = read_finished(&whole);
     let total = reference.summary["steps"].as_u64().unwrap();
     let dir = tmp(&format!("{name}-staged"));
     let mut resume = Resume::Refuse;
     for f in fractions {
         let stop = ((total as f64 * f) as u64).max(1);
-        match run_scene_with(&scene, &dir, &opts(resume, Some(stop))) {
-            Err(RunError::Interrupted { step, checkpoint }) => {
-                assert_eq!(step, stop, "{name}: stops at the step asked for");
-                assert!(checkpoint.exists());
-            }
-            other => panic!("{name}: expected an interruption at {stop}, got {other:?}"),
-        }
+        let checkpoint = common::run_and_stop(&scene, &dir, resume, stop, name);
+        assert!(checkpoint.exists());
         resume = Resume::Require;
     }
     run_scene_with(&scene, &dir, &opts(Resume::Require, None)).unwrap();
-    assert_same(&reference, &read_result(&dir), name, &dir);
+    assert_same(&reference, &read_finished(&dir), name, &dir);
     for d in [&whole, &dir] {
         let _ = std::fs::remove_dir_all(d);
     }
@@ -458,53 +401,17 @@ steps = 400
 // ---------------------------------------------------------------------------------------
 
 fn dustcal(dir: &Path, extra: &[&str], threads: usize) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_dustcal"));
-    c.arg("run")
-        .arg(scene_path())
-        .arg("--out")
-        .arg(dir)
-        .arg("--quiet")
-        .args(extra)
-        .env("RAYON_NUM_THREADS", threads.to_string())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    c
-}
-
-fn finish(c: Child) -> (i32, String) {
-    let o = c.wait_with_output().expect("the run ends");
-    (
-        o.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
+    common::grain_run(&scene_path(), dir, extra, threads)
 }
 
 /// The uninterrupted run (once per test process) and its wall time [s].
-fn reference() -> &'static (Result_, f64) {
-    static R: OnceLock<(Result_, f64)> = OnceLock::new();
+fn reference() -> &'static (Finished, f64) {
+    static R: OnceLock<(Finished, f64)> = OnceLock::new();
     R.get_or_init(|| {
         let dir = tmp("reference");
-        let t = Instant::now();
-        let (code, err) = finish(dustcal(&dir, &[], 1).spawn().unwrap());
-        assert_eq!(code, 0, "the reference run succeeds: {err}");
-        (read_result(&dir), t.elapsed().as_secs_f64())
+        let wall = common::timed_reference(dustcal(&dir, &[], 1));
+        (read_finished(&dir), wall)
     })
-}
-
-/// Waits until `path` exists (the run wrote its first checkpoint) or the child ended.
-fn wait_for(path: &Path, child: &mut Child) {
-    let t = Instant::now();
-    while !path.exists() {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the run ended before writing a checkpoint"
-        );
-        assert!(
-            t.elapsed() < Duration::from_secs(120),
-            "no checkpoint appeared"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
 }
 
 /// Starts a run, waits for its first checkpoint plus `delay`, kills it with SIGKILL;
@@ -518,17 +425,11 @@ fn start_and_kill(dir: &Path, every_steps: u64, delay: Duration, resume: bool) -
     let mut child = dustcal(dir, &args, 1).spawn().unwrap();
     let ck = dir.join(checkpoint::FILE_NAME);
     if !resume {
-        wait_for(&ck, &mut child);
+        let limit = Duration::from_secs(120);
+        common::wait_until(&mut child, "the first checkpoint", limit, || ck.exists());
     }
     std::thread::sleep(delay);
-    assert!(
-        child.try_wait().unwrap().is_none(),
-        "the run must still be going when it is killed (delay {delay:?} too long)"
-    );
-    child.kill().unwrap(); // SIGKILL on Unix: no handler, no last checkpoint.
-    let status = child.wait().unwrap();
-    assert!(!status.success());
-    assert!(!dir.join("summary.json").exists(), "killed mid-way");
+    common::sigkill(&mut child, dir, &format!("delay {delay:?} too long"));
     let (h, _) = checkpoint::read_file(&ck, checkpoint::KIND_GRAIN_RUN)
         .expect("the checkpoint that survived the kill is whole");
     assert!(h.meta.step > 0 && h.meta.step.is_multiple_of(every_steps));
@@ -536,9 +437,7 @@ fn start_and_kill(dir: &Path, every_steps: u64, delay: Duration, resume: bool) -
 }
 
 fn resume(dir: &Path, threads: usize) {
-    let (code, err) = finish(dustcal(dir, &["--resume"], threads).spawn().unwrap());
-    assert_eq!(code, 0, "the resumed run succeeds: {err}");
-    assert!(err.contains("resuming"), "it says it resumed: {err}");
+    common::assert_resumes(dustcal(dir, &["--resume"], threads));
 }
 
 #[test]
@@ -552,7 +451,7 @@ fn sigkill_mid_run_then_resume_is_bit_identical() {
         "killed before the end: step {step} of {total}"
     );
     resume(&dir, 1);
-    assert_same(reference, &read_result(&dir), "SIGKILL + resume", &dir);
+    assert_same(reference, &read_finished(&dir), "SIGKILL + resume", &dir);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -578,7 +477,7 @@ fn kills_at_several_moments_all_resume_identically() {
         resume(&dir, *threads);
         assert_same(
             reference,
-            &read_result(&dir),
+            &read_finished(&dir),
             &format!("kill case {k} (every {every} steps, delays {delays:?})"),
             &dir,
         );
@@ -591,26 +490,13 @@ fn ctrl_c_writes_a_checkpoint_exits_130_and_resumes_identically() {
     let (reference, wall) = reference();
     let dir = tmp("ctrl-c");
     // No periodic checkpoints: only the interrupt writes one.
-    let mut child = dustcal(&dir, &["--checkpoint-every", "0"], 1)
+    let child = dustcal(&dir, &["--checkpoint-every", "0"], 1)
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_secs_f64(0.5 * wall));
-    assert!(child.try_wait().unwrap().is_none(), "still running");
-    let ok = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(ok.success());
-    let (code, err) = finish(child);
-    assert_eq!(code, 130, "Ctrl-C exits with 130: {err}");
-    assert!(
-        err.contains("interrupted at step") && err.contains("--resume"),
-        "it says how to continue: {err}"
-    );
-    assert!(dir.join(checkpoint::FILE_NAME).exists());
-    assert!(!dir.join("summary.json").exists());
+    common::ctrl_c(child, &dir, &dir.join(checkpoint::FILE_NAME));
     resume(&dir, 1);
-    assert_same(reference, &read_result(&dir), "Ctrl-C + resume", &dir);
+    assert_same(reference, &read_finished(&dir), "Ctrl-C + resume", &dir);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -645,12 +531,6 @@ phi = 0.6
         quiet: true,
         ..Default::default()
     };
-    let tables = |d: &Path| -> Vec<Vec<u8>> {
-        ["tensile.csv", "tensile_vs_nc.csv", "runs.csv"]
-            .iter()
-            .map(|t| std::fs::read(d.join(t)).unwrap())
-            .collect()
-    };
     let whole = tmp("sweep-whole");
     let r = run_sweep_with(&f, &whole, &quiet, Policy::default()).unwrap();
     assert_eq!((r.ran, r.failed.len()), (2, 0));
@@ -667,10 +547,10 @@ phi = 0.6
     }
     let r = run_sweep_with(&f, &dir, &quiet, Policy::default()).unwrap();
     assert_eq!((r.ran, r.failed.len(), r.interrupted.len()), (2, 0, 0));
-    assert_eq!(tables(&whole), tables(&dir));
+    assert_eq!(common::sweep_tables(&whole), common::sweep_tables(&dir));
     for run in f.runs().unwrap() {
         let (a, b) = (whole.join(&run.dir), dir.join(&run.dir));
-        assert_same(&read_result(&a), &read_result(&b), "sweep run", &b);
+        assert_same(&read_finished(&a), &read_finished(&b), "sweep run", &b);
     }
     for d in [&whole, &dir] {
         let _ = std::fs::remove_dir_all(d);

@@ -11,16 +11,18 @@
 //! the reference run's sample provenance, so the stops land where the test says.
 //! The whole file takes ≈ 20 s in release on 2 cores.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+mod common;
 
-use dustcal::checkpoint::{self, Policy};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use common::opts;
+use dustcal::checkpoint;
 use dustcal::engine::time_step;
-use dustcal::error::RunError;
 use dustcal::material::Material;
-use dustcal::run::{Resume, RunOptions, run_scene_with};
+use dustcal::run::{Resume, run_scene_with};
 use dustcal::scene::Scene;
 use serde_json::Value;
 
@@ -80,9 +82,7 @@ fn free_scene() -> String {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dustcal-ckb-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    common::tmp("ckb", name)
 }
 
 /// Removes every `wall_seconds` key (the build's wall time in the sample provenance).
@@ -125,11 +125,8 @@ struct Outputs {
 }
 
 fn read_outputs(dir: &Path) -> Outputs {
-    let summary: Value =
-        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).expect("summary.json"))
-            .expect("summary parses");
     Outputs {
-        summary: summary.as_object().expect("an object").clone(),
+        summary: common::read_summary(dir),
         series: std::fs::read(dir.join("series.csv")).ok(),
         dcs: read_dcs(&dir.join("sample.dcs")),
         xyz: std::fs::read(dir.join("sample.xyz")).expect("sample.xyz"),
@@ -144,27 +141,8 @@ fn assert_same(a: &Outputs, b: &Outputs, what: &str, dir: &Path) {
     );
     assert_eq!(a.dcs.0, b.dcs.0, "{what}: the sample.dcs header differs");
     assert!(a.xyz == b.xyz, "{what}: sample.xyz differs");
-    let keys = |o: &Outputs| {
-        let mut k: Vec<String> = o
-            .summary
-            .keys()
-            .filter(|k| !WALL_CLOCK_KEYS.contains(&k.as_str()))
-            .cloned()
-            .collect();
-        k.sort();
-        k
-    };
-    assert_eq!(keys(a), keys(b), "{what}: summary keys differ");
-    for k in keys(a) {
-        assert_eq!(
-            a.summary[&k], b.summary[&k],
-            "{what}: summary key `{k}` differs"
-        );
-    }
-    assert!(
-        !dir.join(checkpoint::FILE_NAME).exists(),
-        "{what}: a finished run removes its checkpoint"
-    );
+    common::assert_same_summary(&a.summary, &b.summary, WALL_CLOCK_KEYS, what);
+    common::assert_checkpoint_removed(&dir.join(checkpoint::FILE_NAME), what);
 }
 
 /// Steps of the whole run (build and experiment together, as the checkpoints count them)
@@ -218,19 +196,6 @@ fn stage_of(path: &Path) -> (u64, u8) {
 const BUILD: u8 = 0;
 const EXPERIMENT: u8 = 1;
 
-fn opts(resume: Resume, stop: Option<u64>) -> RunOptions {
-    RunOptions {
-        quiet: true,
-        checkpoint: Policy {
-            every_seconds: 0.0,
-            every_steps: None,
-            stop_after_steps: stop,
-        },
-        resume,
-        allow_other_build: false,
-    }
-}
-
 /// The uninterrupted in-process run of the free-experiment scene (once per process).
 fn in_process_reference() -> &'static (Outputs, Phases) {
     static R: OnceLock<(Outputs, Phases)> = OnceLock::new();
@@ -252,17 +217,12 @@ fn staged(text: &str, name: &str, stops: &[(u64, u8)]) -> (Outputs, PathBuf) {
     let dir = tmp(&format!("{name}-staged"));
     let mut resume = Resume::Refuse;
     for &(stop, stage) in stops {
-        match run_scene_with(&scene, &dir, &opts(resume, Some(stop))) {
-            Err(RunError::Interrupted { step, checkpoint }) => {
-                assert_eq!(step, stop, "{name}: stops at the step asked for");
-                assert_eq!(
-                    stage_of(&checkpoint),
-                    (stop, stage),
-                    "{name}: the checkpoint at {stop} holds the stage expected"
-                );
-            }
-            other => panic!("{name}: expected an interruption at {stop}, got {other:?}"),
-        }
+        let checkpoint = common::run_and_stop(&scene, &dir, resume, stop, name);
+        assert_eq!(
+            stage_of(&checkpoint),
+            (stop, stage),
+            "{name}: the checkpoint at {stop} holds the stage expected"
+        );
         resume = Resume::Require;
     }
     run_scene_with(&scene, &dir, &opts(Resume::Require, None)).unwrap();
@@ -358,25 +318,7 @@ fn scene_file() -> &'static Path {
 }
 
 fn dustcal(dir: &Path, extra: &[&str], threads: usize) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_dustcal"));
-    c.arg("run")
-        .arg(scene_file())
-        .arg("--out")
-        .arg(dir)
-        .arg("--quiet")
-        .args(extra)
-        .env("RAYON_NUM_THREADS", threads.to_string())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    c
-}
-
-fn finish(c: Child) -> (i32, String) {
-    let o = c.wait_with_output().expect("the run ends");
-    (
-        o.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
+    common::grain_run(scene_file(), dir, extra, threads)
 }
 
 /// Runs (resuming if `resume`) with a checkpoint every 1000 steps, waits until one at
@@ -394,34 +336,18 @@ fn run_and_kill(dir: &Path, at: u64, resume: bool) -> (u64, u8) {
     }
     let mut child = dustcal(dir, &args, 1).spawn().unwrap();
     let ck = dir.join(checkpoint::FILE_NAME);
-    let t = Instant::now();
-    loop {
-        if let Ok((h, _)) = checkpoint::read_file(&ck, checkpoint::KIND_GRAIN_RUN)
-            && h.meta.step >= at
-        {
-            break;
-        }
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the run ended before a checkpoint at step {at}"
-        );
-        assert!(
-            t.elapsed() < Duration::from_secs(120),
-            "no checkpoint at {at}"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    child.kill().unwrap(); // SIGKILL on Unix: no handler, no last checkpoint.
-    assert!(!child.wait().unwrap().success());
-    assert!(!dir.join("summary.json").exists(), "killed mid-way");
+    let what = format!("a checkpoint at step {at}");
+    common::wait_until(&mut child, &what, Duration::from_secs(120), || {
+        checkpoint::read_file(&ck, checkpoint::KIND_GRAIN_RUN).is_ok_and(|(h, _)| h.meta.step >= at)
+    });
+    common::sigkill(&mut child, dir, &what);
     stage_of(&ck)
 }
 
 #[test]
 fn sigkill_during_the_build_then_resume_is_bit_identical() {
     let reference_dir = tmp("bin-reference");
-    let (code, err) = finish(dustcal(&reference_dir, &[], 1).spawn().unwrap());
-    assert_eq!(code, 0, "the reference run succeeds: {err}");
+    common::assert_succeeds(dustcal(&reference_dir, &[], 1), "the reference run");
     let reference = read_outputs(&reference_dir);
     let p = phases(&reference);
     let dir = tmp("bin-killed");
@@ -437,9 +363,7 @@ fn sigkill_during_the_build_then_resume_is_bit_identical() {
         "killed in the damping stage of round 1: step {step}, {p:?}"
     );
     // ... and resumed to the end on two threads.
-    let (code, err) = finish(dustcal(&dir, &["--resume"], 2).spawn().unwrap());
-    assert_eq!(code, 0, "the resumed run succeeds: {err}");
-    assert!(err.contains("resuming"), "it says it resumed: {err}");
+    common::assert_resumes(dustcal(&dir, &["--resume"], 2));
     assert_same(
         &reference,
         &read_outputs(&dir),

@@ -1,5 +1,7 @@
 //! Tensile, shear and compression experiments on small samples (release: a few seconds).
 
+mod common;
+
 use std::path::PathBuf;
 
 use dustcal::effects::Effects;
@@ -12,9 +14,7 @@ use dustcal::walls::Wall;
 use nalgebra::Vector3;
 
 fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dustcal-exp-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    common::tmp("exp", name)
 }
 
 fn run(text: &str, name: &str) -> Summary {

@@ -8,118 +8,54 @@
 //! kind, refusals) are in `sph/tests/checkpoint.rs`.
 #![cfg(unix)]
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+mod common;
 
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use common::{Finished, finish, read_finished};
 use dustcal_persist::{PersistError, RunLock, container};
 use dustcal_sph::checkpoint::{FILE_NAME, FORMAT_VERSION, KIND};
-use serde_json::Value;
 
 fn scene_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scenes/sph-ckpt.toml")
 }
 
+/// The only summary key that measures wall-clock time.
+const WALL_CLOCK_KEYS: &[&str] = &["runtime_s"];
+
+/// How long a test waits for a run to write a checkpoint or take the lock.
+const WAIT_LIMIT: Duration = Duration::from_secs(60);
+
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dustcal-sphck-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    common::tmp("sphck", name)
 }
 
 fn dustcal_sph(dir: &Path, extra: &[&str], threads: usize) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_dustcal"));
-    c.arg("sph")
-        .arg(scene_path())
-        .arg("--out")
-        .arg(dir)
-        .arg("--threads")
-        .arg(threads.to_string())
-        .args(extra)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    c
+    common::sph_run(&scene_path(), dir, extra, threads)
 }
 
-fn finish(c: Child) -> (i32, String) {
-    let o = c.wait_with_output().expect("the run ends");
-    (
-        o.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
-}
-
-/// What a finished run leaves: series bytes and summary.
-struct Outputs {
-    series: Vec<u8>,
-    summary: serde_json::Map<String, Value>,
-}
-
-fn read_outputs(dir: &Path) -> Outputs {
-    let summary: Value =
-        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).expect("summary.json"))
-            .expect("summary parses");
-    Outputs {
-        series: std::fs::read(dir.join("series.csv")).expect("series.csv"),
-        summary: summary.as_object().expect("an object").clone(),
-    }
-}
-
-fn assert_same(a: &Outputs, b: &Outputs, what: &str, dir: &Path) {
-    assert!(
-        a.series == b.series,
-        "{what}: series.csv differs from the uninterrupted run"
-    );
-    let keys = |o: &Outputs| {
-        let mut k: Vec<String> = o
-            .summary
-            .keys()
-            .filter(|k| k.as_str() != "runtime_s")
-            .cloned()
-            .collect();
-        k.sort();
-        k
-    };
-    assert_eq!(keys(a), keys(b), "{what}: summary keys differ");
-    for k in keys(a) {
-        assert_eq!(a.summary[&k], b.summary[&k], "{what}: summary key `{k}`");
-    }
+/// Same series bytes and summary values (`runtime_s` excepted); the run did steps and
+/// removed its checkpoint.
+fn assert_same(a: &Finished, b: &Finished, what: &str, dir: &Path) {
+    common::assert_same_run(a, b, WALL_CLOCK_KEYS, what, &dir.join(FILE_NAME));
     assert!(a.summary["steps"].as_u64().unwrap() > 1000);
-    assert!(
-        !dir.join(FILE_NAME).exists(),
-        "{what}: a finished run removes its checkpoint"
-    );
 }
 
 /// The uninterrupted run (once per test process) and its wall time [s].
-fn reference() -> &'static (Outputs, f64) {
-    static R: OnceLock<(Outputs, f64)> = OnceLock::new();
+fn reference() -> &'static (Finished, f64) {
+    static R: OnceLock<(Finished, f64)> = OnceLock::new();
     R.get_or_init(|| {
         let dir = tmp("reference");
-        let t = Instant::now();
-        let (code, err) = finish(dustcal_sph(&dir, &[], 1).spawn().unwrap());
-        assert_eq!(code, 0, "the reference run succeeds: {err}");
-        (read_outputs(&dir), t.elapsed().as_secs_f64())
+        let wall = common::timed_reference(dustcal_sph(&dir, &[], 1));
+        (read_finished(&dir), wall)
     })
 }
 
-/// Waits until `ready()` or the child ended (a failure).
-fn wait_until(child: &mut Child, what: &str, ready: impl Fn() -> bool) {
-    let t = Instant::now();
-    while !ready() {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the run ended before {what}"
-        );
-        assert!(t.elapsed() < Duration::from_secs(60), "no {what}");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
 fn resume(dir: &Path, threads: usize) {
-    let (code, err) = finish(dustcal_sph(dir, &["--resume"], threads).spawn().unwrap());
-    assert_eq!(code, 0, "the resumed run succeeds: {err}");
-    assert!(err.contains("resuming"), "it says it resumed: {err}");
+    common::assert_resumes(dustcal_sph(dir, &["--resume"], threads));
 }
 
 #[test]
@@ -131,15 +67,15 @@ fn sigkill_mid_run_then_resume_is_bit_identical() {
     let mut child = dustcal_sph(&dir, &["--checkpoint-every", "0.2"], 1)
         .spawn()
         .unwrap();
-    wait_until(&mut child, "the first checkpoint", || ck.exists());
+    common::wait_until(&mut child, "the first checkpoint", WAIT_LIMIT, || {
+        ck.exists()
+    });
     std::thread::sleep(Duration::from_secs_f64(0.2 * wall));
-    assert!(
-        child.try_wait().unwrap().is_none(),
-        "the run must still be going when it is killed"
+    common::sigkill(
+        &mut child,
+        &dir,
+        "0.2 × the reference wall time after a checkpoint",
     );
-    child.kill().unwrap(); // SIGKILL: no handler runs, no last checkpoint.
-    assert!(!child.wait().unwrap().success());
-    assert!(!dir.join("summary.json").exists(), "killed mid-way");
     let (h, _) = container::read_file(&ck, KIND, FORMAT_VERSION)
         .expect("the checkpoint that survived the kill is whole");
     assert!(
@@ -155,7 +91,7 @@ fn sigkill_mid_run_then_resume_is_bit_identical() {
     assert_eq!(std::fs::read(&ck).unwrap(), before);
     // Resumed on two threads: the solver's sums do not depend on the thread count.
     resume(&dir, 2);
-    assert_same(reference, &read_outputs(&dir), "SIGKILL + resume", &dir);
+    assert_same(reference, &read_finished(&dir), "SIGKILL + resume", &dir);
     // Nothing left to resume.
     let (code, err) = finish(dustcal_sph(&dir, &["--resume"], 1).spawn().unwrap());
     assert_eq!(code, 1);
@@ -168,26 +104,13 @@ fn ctrl_c_writes_a_checkpoint_exits_130_and_resumes_identically() {
     let (reference, wall) = reference();
     let dir = tmp("ctrl-c");
     // No periodic checkpoints: only the interrupt writes one.
-    let mut child = dustcal_sph(&dir, &["--checkpoint-every", "0"], 1)
+    let child = dustcal_sph(&dir, &["--checkpoint-every", "0"], 1)
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_secs_f64(0.4 * wall));
-    assert!(child.try_wait().unwrap().is_none(), "still running");
-    let ok = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(ok.success());
-    let (code, err) = finish(child);
-    assert_eq!(code, 130, "Ctrl-C exits with 130: {err}");
-    assert!(
-        err.contains("interrupted at step") && err.contains("--resume"),
-        "it says how to continue: {err}"
-    );
-    assert!(dir.join(FILE_NAME).exists());
-    assert!(!dir.join("summary.json").exists());
+    common::ctrl_c(child, &dir, &dir.join(FILE_NAME));
     resume(&dir, 1);
-    assert_same(reference, &read_outputs(&dir), "Ctrl-C + resume", &dir);
+    assert_same(reference, &read_finished(&dir), "Ctrl-C + resume", &dir);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -199,7 +122,7 @@ fn a_second_process_is_refused_the_directory_until_the_first_is_killed() {
         .unwrap();
     let pid = child.id();
     let lock = dir.join(dustcal_persist::LOCK_FILE);
-    wait_until(&mut child, "the lock", || {
+    common::wait_until(&mut child, "the lock", WAIT_LIMIT, || {
         std::fs::read_to_string(&lock).is_ok_and(|t| t.contains(&format!("pid {pid}\n")))
     });
     let holder = format!("is in use by another dustcal process (pid {pid}, started ");
@@ -220,19 +143,13 @@ fn a_second_process_is_refused_the_directory_until_the_first_is_killed() {
         vec!["sph", "--fresh"],
         vec!["run", "--quiet"],
     ] {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_dustcal"));
-        if args[0] == "sph" {
-            c.arg("sph").arg(scene_path());
+        let scene = if args[0] == "sph" {
+            scene_path()
         } else {
-            c.arg("run")
-                .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scenes/tensile-ckpt.toml"));
-        }
-        let o = c
-            .arg("--out")
-            .arg(&dir)
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scenes/tensile-ckpt.toml")
+        };
+        let o = common::binary(args[0], &scene, &dir)
             .args(&args[1..])
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);

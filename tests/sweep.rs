@@ -1,7 +1,10 @@
 //! Sweeps: a resumed sweep writes the same tables as an uninterrupted one, bit for bit.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
+use common::sweep_tables as tables;
 use dustcal::sweep::{SweepFile, SweepOptions, run_sweep};
 
 const SWEEP: &str = r#"
@@ -35,32 +38,19 @@ set = { "effects.glue.kappa_max" = 2.0 }
 "#;
 
 fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dustcal-sweep-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-fn tables(d: &Path) -> Vec<Vec<u8>> {
-    ["tensile.csv", "tensile_vs_nc.csv", "runs.csv"]
-        .iter()
-        .map(|t| std::fs::read(d.join(t)).unwrap())
-        .collect()
+    common::tmp("sweep", name)
 }
 
 #[test]
 fn resumed_sweep_gives_the_same_tables() {
     let f = SweepFile::parse(SWEEP, Path::new("resume-test.toml")).unwrap();
     assert_eq!(f.runs().unwrap().len(), 4);
+    let quiet = SweepOptions {
+        quiet: true,
+        ..Default::default()
+    };
     let whole = dir("whole");
-    let r = run_sweep(
-        &f,
-        &whole,
-        &SweepOptions {
-            quiet: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let r = run_sweep(&f, &whole, &quiet).unwrap();
     assert_eq!((r.ran, r.skipped, r.failed.len()), (4, 0, 0));
     let parts = dir("parts");
     // "Ctrl-C" after one run, then resume; a half-written run (no summary) is redone.
@@ -75,26 +65,10 @@ fn resumed_sweep_gives_the_same_tables() {
     )
     .unwrap();
     assert_eq!(a.ran, 1);
-    let b = run_sweep(
-        &f,
-        &parts,
-        &SweepOptions {
-            quiet: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let b = run_sweep(&f, &parts, &quiet).unwrap();
     assert_eq!((b.ran, b.skipped), (3, 1));
     assert_eq!(tables(&whole), tables(&parts));
-    let c = run_sweep(
-        &f,
-        &parts,
-        &SweepOptions {
-            quiet: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let c = run_sweep(&f, &parts, &quiet).unwrap();
     assert_eq!((c.ran, c.skipped), (0, 4));
     let t = String::from_utf8(std::fs::read(whole.join("tensile.csv")).unwrap()).unwrap();
     assert!(t.lines().any(|l| l.starts_with(

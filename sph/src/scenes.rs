@@ -5,12 +5,13 @@ use crate::checkpoint::{Checkpointer, SimState, state_of};
 use crate::constitutive::von_mises;
 use crate::diagnostics as dg;
 use crate::error::SphError;
-use crate::material::Material;
+use crate::material::{Material, PointStrengths};
 use crate::neighbors::Periodic;
 use crate::output::{Series, write_vtk};
 use crate::scene::{Scene, SceneKind};
 use crate::sim::{Particles, Sim, Wall, WallKind};
 use nalgebra::Vector3;
+use serde::Serialize;
 use serde_json::{Map, Value, json};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -97,15 +98,18 @@ pub fn lattice(
     out
 }
 
+/// The scene's material at filling factor `phi` (with its warnings) and a simulation of
+/// particles at `pos`, all at that filling factor and moving at `vel` [m/s]. Each particle
+/// carries the mass of its lattice cell, ρ Δx^D with ρ = φ ρ_s [kg (2D: per m of depth)].
 fn build_sim<const D: usize>(
     sc: &Scene,
-    material: Material,
-    mut pos: Vec<Vector3<f64>>,
     phi: f64,
+    mut pos: Vec<Vector3<f64>>,
     vel: Vector3<f64>,
     walls: Vec<Wall>,
     per: Periodic,
-) -> Sim<D> {
+) -> Result<(Sim<D>, Material, Vec<String>), SphError> {
+    let (material, warnings) = sc.material(phi)?;
     let n = &sc.numerics;
     let dx = n.dx_m;
     let rho = phi * material.rho_s();
@@ -125,7 +129,72 @@ fn build_sim<const D: usize>(
     }
     p.n_free = p.len();
     let (num, fx) = sc.numerics();
-    Sim::new(p, walls, material, per, num, fx)
+    Ok((
+        Sim::new(p, walls, material.clone(), per, num, fx),
+        material,
+        warnings,
+    ))
+}
+
+/// Periodic along x (and z in 3D) with period `w` [m]: the column of the die and the
+/// layer of the shear box.
+fn periodic_xz<const D: usize>(w: f64) -> Periodic {
+    Periodic {
+        on: [true, false, D == 3],
+        lo: [0.0; 3],
+        len: [w, 0.0, w],
+        ..Periodic::default()
+    }
+}
+
+/// Yield stress Y [Pa] of fresh material at filling factor `phi`.
+fn fresh_yield(mat: &Material, phi: f64) -> f64 {
+    let rho = phi * mat.rho_s();
+    mat.eval(rho, &mat.fresh(rho)).yield_y
+}
+
+/// Strengths (Σ, T, Y) at `phi` of the Sirono material; `None` for another material.
+fn strengths_at(mat: &Material, phi: f64) -> Option<PointStrengths> {
+    match mat {
+        Material::Sirono { strengths, .. } => Some(strengths.at(phi)),
+        _ => None,
+    }
+}
+
+/// Fraction of the free particles on the yield surface (√(3 J₂) ≥ 0.999 Y).
+fn yielded_fraction(p: &Particles) -> f64 {
+    let nf = p.n_free;
+    (0..nf)
+        .filter(|&i| von_mises(&p.s[i]) >= 0.999 * p.yield_y[i])
+        .count() as f64
+        / nf as f64
+}
+
+/// Volume-mean stress [Pa] of the gauge section, the middle third of the height between
+/// the plates at y = `y0` and y = `y1` [m] (away from the plates).
+fn gauge_stress(p: &Particles, y0: f64, y1: f64) -> nalgebra::Matrix3<f64> {
+    dg::mean_stress(p, |i| {
+        let y = (p.x[i][1] - y0) / (y1 - y0);
+        y > 1.0 / 3.0 && y < 2.0 / 3.0
+    })
+}
+
+/// Arithmetic mean (0 for no values).
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// Saves the runner's loop state (the tuple it reads back on resume) when `ck` says so;
+/// called at the top of each step.
+fn checkpoint_if_due<const D: usize, T: Serialize>(
+    ck: &mut Checkpointer,
+    sim: &Sim<D>,
+    loop_state: impl FnOnce() -> T,
+) -> Result<(), SphError> {
+    if let Some(stop) = ck.due(sim.steps) {
+        ck.save(&loop_state(), sim.steps, sim.t, stop)?;
+    }
+    Ok(())
 }
 
 fn units(dim: usize) -> (&'static str, &'static str) {
@@ -137,7 +206,22 @@ fn units(dim: usize) -> (&'static str, &'static str) {
     }
 }
 
-fn common_summary(sc: &Scene, sum: &mut Map<String, Value>, warnings: &[String]) {
+/// The work terms of a quasi-static scene's summary, as `<name>_<eu>` (`eu` from
+/// [`units`]: J, or J per m of depth in 2D): the deviatoric plastic work and the
+/// artificial-viscosity heat of `e`, then the scene's `extra` terms.
+fn work_keys(sum: &mut Map<String, Value>, eu: &str, e: &dg::Energies, extra: &[(&str, f64)]) {
+    let common = [
+        ("plastic_deviatoric_work", e.plastic_deviatoric),
+        ("av_heat", e.av_heat),
+    ];
+    for &(name, value) in common.iter().chain(extra) {
+        sum.insert(format!("{name}_{eu}"), json!(value));
+    }
+}
+
+/// The keys every scene's summary begins with: format, scene, numerics and material.
+fn common_summary(sc: &Scene, warnings: &[String]) -> Map<String, Value> {
+    let mut sum = Map::new();
     sum.insert(
         "format_version".into(),
         json!(crate::output::FORMAT_VERSION),
@@ -161,6 +245,7 @@ fn common_summary(sc: &Scene, sum: &mut Map<String, Value>, warnings: &[String])
         }),
     );
     sum.insert("warnings".into(), json!(warnings));
+    sum
 }
 
 fn snapshot<const D: usize>(
@@ -221,7 +306,6 @@ fn unconfined<const D: usize>(
 ) -> Result<RunResult, SphError> {
     let start = Instant::now();
     let u = sc.unconfined.clone().unwrap_or_default();
-    let (mat, warnings) = sc.material(u.phi)?;
     let r = 0.5 * u.width_m;
     let pos = lattice(
         D,
@@ -231,15 +315,8 @@ fn unconfined<const D: usize>(
         |x| D == 2 || x[0] * x[0] + x[2] * x[2] < r * r,
     );
     let walls = plane_walls(0.0, u.height_m, -u.platen_speed_m_s);
-    let mut sim = build_sim::<D>(
-        sc,
-        mat.clone(),
-        pos,
-        u.phi,
-        Vector3::zeros(),
-        walls,
-        Periodic::default(),
-    );
+    let (mut sim, mat, warnings) =
+        build_sim::<D>(sc, u.phi, pos, Vector3::zeros(), walls, Periodic::default())?;
     let area0 = if D == 2 {
         u.width_m
     } else {
@@ -247,7 +324,7 @@ fn unconfined<const D: usize>(
     };
     let rho_s = mat.rho_s();
     let phi_init = dg::mean_phi(&sim.p, rho_s);
-    let y_init = mat.eval(u.phi * rho_s, &mat.fresh(u.phi * rho_s)).yield_y;
+    let y_init = fresh_yield(&mat, u.phi);
     let (fu, eu) = units(D);
     let mut series = Series::new(&[
         "t_s",
@@ -277,10 +354,9 @@ fn unconfined<const D: usize>(
         (series, plateau, plateau_p, f_acc, nacc) = (s, a, b, f, n);
     }
     loop {
-        if let Some(stop) = ck.due(sim.steps) {
-            let payload = (state_of(&sim), &series, &plateau, &plateau_p, f_acc, nacc);
-            ck.save(&payload, sim.steps, sim.t, stop)?;
-        }
+        checkpoint_if_due(ck, &sim, || {
+            (state_of(&sim), &series, &plateau, &plateau_p, f_acc, nacc)
+        })?;
         let info = sim.step()?;
         f_acc += 0.5 * (info.wall_force[1] - info.wall_force[0]);
         nacc += 1;
@@ -292,12 +368,7 @@ fn unconfined<const D: usize>(
             (f_acc, nacc) = (0.0, 0);
             let vol = dg::volume(&sim.p);
             let true_stress = f * hcur / vol;
-            // Gauge section: the middle third of the height, away from the platens.
-            let (y0w, y1w) = (sim.walls[0].pos, sim.walls[1].pos);
-            let ms = dg::mean_stress(&sim.p, |i| {
-                let y = (sim.p.x[i][1] - y0w) / (y1w - y0w);
-                y > 1.0 / 3.0 && y < 2.0 / 3.0
-            });
+            let ms = gauge_stress(&sim.p, sim.walls[0].pos, sim.walls[1].pos);
             let axial = -ms[(1, 1)];
             series.push(vec![
                 sim.t,
@@ -320,15 +391,11 @@ fn unconfined<const D: usize>(
             break;
         }
     }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     // Plateau = volume-mean axial stress of the gauge section (the mirror-wall pair force
     // under-reads the traction by a few per cent at h = 1.3Δx; reported separately).
     let plateau_pa = mean(&plateau_p);
     let phi_end = dg::mean_phi(&sim.p, rho_s);
-    let y_end = match &mat {
-        Material::Sirono { strengths, .. } => strengths.at(phi_end).yield_y,
-        _ => y_init,
-    };
+    let y_end = strengths_at(&mat, phi_end).map_or(y_init, |st| st.yield_y);
     // Plane strain raises the uniaxial plateau to 2Y/√3 (σ_zz = σ_yy/2 at plastic flow).
     let expected = if D == 2 {
         2.0 / 3f64.sqrt() * y_init
@@ -336,8 +403,7 @@ fn unconfined<const D: usize>(
         y_init
     };
     let e = dg::energies(&sim.p);
-    let mut sum = Map::new();
-    common_summary(sc, &mut sum, &warnings);
+    let mut sum = common_summary(sc, &warnings);
     sum.insert("phi_initial".into(), json!(phi_init));
     sum.insert("phi_final_mean".into(), json!(dg::mean_phi(&sim.p, rho_s)));
     sum.insert("yield_stress_Pa".into(), json!(y_init));
@@ -350,11 +416,7 @@ fn unconfined<const D: usize>(
     sum.insert("yield_stress_at_final_phi_Pa".into(), json!(y_end));
     sum.insert("plateau_over_expected".into(), json!(plateau_pa / expected));
     sum.insert("strain_end".into(), json!(u.strain_end));
-    sum.insert(
-        format!("plastic_deviatoric_work_{eu}"),
-        json!(e.plastic_deviatoric),
-    );
-    sum.insert(format!("av_heat_{eu}"), json!(e.av_heat));
+    work_keys(&mut sum, eu, &e, &[]);
     Ok(finish_run(&sim, sum, series, ck, start))
 }
 
@@ -366,7 +428,6 @@ fn die<const D: usize>(
 ) -> Result<RunResult, SphError> {
     let start = Instant::now();
     let d = sc.die.clone().unwrap_or_default();
-    let (mat, warnings) = sc.material(d.phi0)?;
     let w = d.width_m;
     let pos = lattice(
         D,
@@ -375,14 +436,9 @@ fn die<const D: usize>(
         sc.numerics.dx_m,
         |_| true,
     );
-    let per = Periodic {
-        on: [true, false, D == 3],
-        lo: [0.0; 3],
-        len: [w, 0.0, w],
-        ..Periodic::default()
-    };
     let walls = plane_walls(0.0, d.height_m, -d.piston_speed_m_s);
-    let mut sim = build_sim::<D>(sc, mat.clone(), pos, d.phi0, Vector3::zeros(), walls, per);
+    let per = periodic_xz::<D>(w);
+    let (mut sim, mat, warnings) = build_sim::<D>(sc, d.phi0, pos, Vector3::zeros(), walls, per)?;
     let rho_s = mat.rho_s();
     let area = if D == 2 { w } else { w * w };
     let mass = dg::total_mass(&sim.p);
@@ -405,13 +461,9 @@ fn die<const D: usize>(
         "yielded_fraction",
     ]);
     let expected = |phi: f64| {
-        let r = mat.eval(phi * rho_s, &mat.fresh(phi * rho_s));
-        let st = match &mat {
-            Material::Sirono { strengths, .. } => strengths.at(phi),
-            _ => unreachable!(),
-        };
+        let st = strengths_at(&mat, phi).expect("scenes use the Sirono material");
         // sph-model §3.2 S1: P = Σ + (2/3) Y once both limits are active.
-        st.sigma + 2.0 / 3.0 * r.yield_y
+        st.sigma + 2.0 / 3.0 * fresh_yield(&mat, phi)
     };
     let mut reports: Vec<Option<(f64, f64)>> = vec![None; d.report_phi.len()];
     let mut prev: Option<(f64, f64, f64)> = None;
@@ -442,8 +494,8 @@ fn die<const D: usize>(
         (fp_acc, ff_acc, nacc) = acc;
     }
     loop {
-        if let Some(stop) = ck.due(sim.steps) {
-            let payload = (
+        checkpoint_if_due(ck, &sim, || {
+            (
                 state_of(&sim),
                 &series,
                 &reports,
@@ -452,9 +504,8 @@ fn die<const D: usize>(
                 residual_phi,
                 max_phi_reached,
                 (fp_acc, ff_acc, nacc),
-            );
-            ck.save(&payload, sim.steps, sim.t, stop)?;
-        }
+            )
+        })?;
         let info = sim.step()?;
         fp_acc += info.wall_force[1];
         ff_acc += -info.wall_force[0];
@@ -477,11 +528,7 @@ fn die<const D: usize>(
             // Whole-column volume means: in linear elasticity they follow the mean strain
             // exactly, whatever elastic waves run up and down the column.
             let col = dg::mean_stress(&sim.p, |_| true);
-            let nf = sim.p.n_free;
-            let yielded = (0..nf)
-                .filter(|&i| von_mises(&sim.p.s[i]) >= 0.999 * sim.p.yield_y[i])
-                .count() as f64
-                / nf as f64;
+            let yielded = yielded_fraction(&sim.p);
             series.push(vec![
                 sim.t,
                 phi,
@@ -528,8 +575,7 @@ fn die<const D: usize>(
         }
     }
     let e = dg::energies(&sim.p);
-    let mut sum = Map::new();
-    common_summary(sc, &mut sum, &warnings);
+    let mut sum = common_summary(sc, &warnings);
     sum.insert("phi0".into(), json!(d.phi0));
     sum.insert("phi_max_reached".into(), json!(max_phi_reached));
     for (k, &target) in d.report_phi.iter().enumerate() {
@@ -546,13 +592,11 @@ fn die<const D: usize>(
     if let Some(r) = residual_phi {
         sum.insert("residual_phi".into(), json!(r));
     }
-    sum.insert(
-        format!("plastic_deviatoric_work_{eu}"),
-        json!(e.plastic_deviatoric),
-    );
-    sum.insert(format!("compaction_work_{eu}"), json!(e.compaction));
-    sum.insert(format!("av_heat_{eu}"), json!(e.av_heat));
-    sum.insert(format!("wall_work_{eu}"), json!(sim.wall_work));
+    let extra = [
+        ("compaction_work", e.compaction),
+        ("wall_work", sim.wall_work),
+    ];
+    work_keys(&mut sum, eu, &e, &extra);
     Ok(finish_run(&sim, sum, series, ck, start))
 }
 
@@ -564,7 +608,6 @@ fn brazilian<const D: usize>(
 ) -> Result<RunResult, SphError> {
     let start = Instant::now();
     let b = sc.brazilian.clone().unwrap_or_default();
-    let (mat, warnings) = sc.material(b.phi)?;
     let r = 0.5 * b.diameter_m;
     let c = Vector3::new(0.0, r, 0.0);
     let pos = lattice(
@@ -575,17 +618,10 @@ fn brazilian<const D: usize>(
         |x| (x - c).norm() < r,
     );
     let walls = plane_walls(0.0, 2.0 * r, -b.platen_speed_m_s);
-    let mut sim = build_sim::<D>(
-        sc,
-        mat.clone(),
-        pos,
-        b.phi,
-        Vector3::zeros(),
-        walls,
-        Periodic::default(),
-    );
+    let (mut sim, mat, warnings) =
+        build_sim::<D>(sc, b.phi, pos, Vector3::zeros(), walls, Periodic::default())?;
     let rho_s = mat.rho_s();
-    let y0 = mat.eval(b.phi * rho_s, &mat.fresh(b.phi * rho_s)).yield_y;
+    let y0 = fresh_yield(&mat, b.phi);
     let rho0 = b.phi * rho_s;
     let centre = |sim: &Sim<D>, i: usize| (sim.p.x[i] - c).norm() < 0.15 * r;
     let mut series = Series::new(&[
@@ -613,10 +649,9 @@ fn brazilian<const D: usize>(
         (series, peak, centre_yield, f_acc, nacc) = (s, pk, cy, f, n);
     }
     loop {
-        if let Some(stop) = ck.due(sim.steps) {
-            let payload = (state_of(&sim), &series, peak, centre_yield, f_acc, nacc);
-            ck.save(&payload, sim.steps, sim.t, stop)?;
-        }
+        checkpoint_if_due(ck, &sim, || {
+            (state_of(&sim), &series, peak, centre_yield, f_acc, nacc)
+        })?;
         let info = sim.step()?;
         f_acc += 0.5 * (info.wall_force[1] - info.wall_force[0]);
         nacc += 1;
@@ -652,7 +687,7 @@ fn brazilian<const D: usize>(
             .filter(|&i| sel(i))
             .map(|i| sim.p.eps_p[i])
             .collect();
-        v.iter().sum::<f64>() / v.len().max(1) as f64
+        mean(&v)
     };
     let eps_centre = mean_eps(&|i| centre(&sim, i));
     let eps_platen = mean_eps(&|i| ((sim.p.x[i] - c)[1]).abs() > 0.8 * r);
@@ -678,8 +713,7 @@ fn brazilian<const D: usize>(
         let (a, bb, cc) = (sx - m, sy - m, sz - m);
         (1.5 * (a * a + bb * bb + cc * cc)).sqrt()
     };
-    let mut sum = Map::new();
-    common_summary(sc, &mut sum, &warnings);
+    let mut sum = common_summary(sc, &warnings);
     sum.insert("phi".into(), json!(b.phi));
     sum.insert("yield_stress_Pa".into(), json!(y0));
     sum.insert("peak_load_N_per_m".into(), json!(peak));
@@ -695,10 +729,7 @@ fn brazilian<const D: usize>(
         "expected_apparent_tensile_strength_Pa".into(),
         json!(y0 / factor),
     );
-    let tensile = match &mat {
-        Material::Sirono { strengths, .. } => strengths.at(b.phi).tensile,
-        _ => f64::NAN,
-    };
+    let tensile = strengths_at(&mat, b.phi).map_or(f64::NAN, |st| st.tensile);
     sum.insert("tensile_strength_Pa".into(), json!(tensile));
     sum.insert("failure_mode".into(), json!(mode));
     sum.insert("plastic_strain_centre".into(), json!(eps_centre));
@@ -754,23 +785,15 @@ fn impact<const D: usize>(
         if ci < first_case {
             continue; // finished before the checkpoint: its results are in `sum`
         }
-        let (mat, warnings) = sc.material(case.phi)?;
-        all_warnings.extend(warnings);
         let c = Vector3::new(0.0, r + support, 0.0);
         let pos = lattice(D, [-r, support, -r], [r, support + 2.0 * r, r], dx, |x| {
             (x - c).norm() < r
         });
         let walls = vec![Wall::mirror(1, 0.0, 1.0, 0.0)];
         let v0 = Vector3::new(0.0, -case.speed_m_s, 0.0);
-        let mut sim = build_sim::<D>(
-            sc,
-            mat.clone(),
-            pos,
-            case.phi,
-            v0,
-            walls,
-            Periodic::default(),
-        );
+        let (mut sim, mat, warnings) =
+            build_sim::<D>(sc, case.phi, pos, v0, walls, Periodic::default())?;
+        all_warnings.extend(warnings);
         let rho_s = mat.rho_s();
         let rho0 = case.phi * rho_s;
         let resp = mat.eval(rho0, &mat.fresh(rho0));
@@ -926,12 +949,12 @@ fn impact<const D: usize>(
         put("n_particles", json!(n));
         put("steps", json!(sim.steps));
     }
-    common_summary(sc, &mut sum, &all_warnings);
+    // The per-case keys carry a case suffix: none of them is a common key.
+    sum.extend(common_summary(sc, &all_warnings));
     sum.insert(
         "runtime_s".into(),
         json!(ck.wall_before() + start.elapsed().as_secs_f64()),
     );
-    let _ = von_mises;
     Ok(RunResult {
         summary: sum,
         series,
@@ -950,30 +973,21 @@ fn shear<const D: usize>(
 ) -> Result<RunResult, SphError> {
     let start = Instant::now();
     let sh = sc.shear.clone().unwrap_or_default();
-    let (mat, warnings) = sc.material(sh.phi)?;
     let (w, hgt, v) = (sh.width_m, sh.height_m, sh.plate_speed_m_s);
     let pos = lattice(D, [0.0; 3], [w, hgt, w], sc.numerics.dx_m, |_| true);
-    let per = Periodic {
-        on: [true, false, D == 3],
-        lo: [0.0; 3],
-        len: [w, 0.0, w],
-        ..Periodic::default()
-    };
     let walls = vec![
         Wall::no_slip(1, 0.0, 1.0, Vector3::new(-v, 0.0, 0.0)),
         Wall::no_slip(1, hgt, -1.0, Vector3::new(v, 0.0, 0.0)),
     ];
-    let mut sim = build_sim::<D>(sc, mat.clone(), pos, sh.phi, Vector3::zeros(), walls, per);
+    let per = periodic_xz::<D>(w);
+    let (mut sim, mat, warnings) = build_sim::<D>(sc, sh.phi, pos, Vector3::zeros(), walls, per)?;
     let gdot = 2.0 * v / hgt;
     for i in 0..sim.p.n_free {
         sim.p.v[i][0] = gdot * (sim.p.x[i][1] - 0.5 * hgt);
     }
     let rho_s = mat.rho_s();
     let area = if D == 2 { w } else { w * w };
-    let st0 = match &mat {
-        Material::Sirono { strengths, .. } => strengths.at(sh.phi),
-        _ => unreachable!("scenes use the Sirono material"),
-    };
+    let st0 = strengths_at(&mat, sh.phi).expect("scenes use the Sirono material");
     let (fu, eu) = units(D);
     let mut series = Series::new(&[
         "t_s",
@@ -1002,16 +1016,15 @@ fn shear<const D: usize>(
         (f_acc, ft_acc, nacc) = acc;
     }
     loop {
-        if let Some(stop) = ck.due(sim.steps) {
-            let payload = (
+        checkpoint_if_due(ck, &sim, || {
+            (
                 state_of(&sim),
                 &series,
                 &plateau_gauge,
                 &plateau_wall,
                 (f_acc, ft_acc, nacc),
-            );
-            ck.save(&payload, sim.steps, sim.t, stop)?;
-        }
+            )
+        })?;
         let info = sim.step()?;
         // Force of the material on the bottom wall is +τA, on the top wall −τA along x.
         f_acc += 0.5 * (info.wall_force_vec[0][0] - info.wall_force_vec[1][0]);
@@ -1023,16 +1036,10 @@ fn shear<const D: usize>(
             let tau_wall = f_acc / nacc as f64 / area;
             let ft = ft_acc / nacc as f64;
             (f_acc, ft_acc, nacc) = (0.0, 0.0, 0);
-            let ms = dg::mean_stress(&sim.p, |i| {
-                let y = sim.p.x[i][1] / hgt;
-                y > 1.0 / 3.0 && y < 2.0 / 3.0
-            });
+            // The plates stay at y = 0 and y = hgt.
+            let ms = gauge_stress(&sim.p, 0.0, hgt);
             let all = dg::mean_stress(&sim.p, |_| true);
-            let nf = sim.p.n_free;
-            let yielded = (0..nf)
-                .filter(|&i| von_mises(&sim.p.s[i]) >= 0.999 * sim.p.yield_y[i])
-                .count() as f64
-                / nf as f64;
+            let yielded = yielded_fraction(&sim.p);
             series.push(vec![
                 sim.t,
                 gamma,
@@ -1054,11 +1061,9 @@ fn shear<const D: usize>(
             break;
         }
     }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let expected = st0.yield_y / 3f64.sqrt();
     let e = dg::energies(&sim.p);
-    let mut sum = Map::new();
-    common_summary(sc, &mut sum, &warnings);
+    let mut sum = common_summary(sc, &warnings);
     sum.insert("wall_kind".into(), json!(WallKind::NoSlip));
     sum.insert("phi".into(), json!(sh.phi));
     sum.insert("yield_stress_Pa".into(), json!(st0.yield_y));
@@ -1083,11 +1088,6 @@ fn shear<const D: usize>(
     sum.insert("shear_rate_per_s".into(), json!(gdot));
     sum.insert("strain_end".into(), json!(sh.strain_end));
     sum.insert("phi_final_mean".into(), json!(dg::mean_phi(&sim.p, rho_s)));
-    sum.insert(
-        format!("plastic_deviatoric_work_{eu}"),
-        json!(e.plastic_deviatoric),
-    );
-    sum.insert(format!("av_heat_{eu}"), json!(e.av_heat));
-    sum.insert(format!("wall_work_{eu}"), json!(sim.wall_work));
+    work_keys(&mut sum, eu, &e, &[("wall_work", sim.wall_work)]);
     Ok(finish_run(&sim, sum, series, ck, start))
 }

@@ -1,0 +1,264 @@
+//! Scaffolding shared by the integration tests that run whole runs (docs/checkpoints.md):
+//! temporary output directories; the real binary spawned, waited on, killed with SIGKILL
+//! and resumed; the outputs of a finished run and their comparison with the keys that
+//! measure wall-clock time or the machine excepted (each test names its own); in-process
+//! runs stopped after given steps, as a Ctrl-C would stop them.
+//!
+//! Each test file includes it with `mod common;`. Every test file is its own crate, so an
+//! item that some of them do not use carries `#[allow(dead_code)]`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use dustcal::checkpoint::Policy;
+use dustcal::error::RunError;
+use dustcal::run::{Resume, RunOptions, run_scene_with};
+use dustcal::scene::Scene;
+use serde_json::{Map, Value};
+
+/// `<temp>/dustcal-<tag>-<pid>-<name>`, removed if it is there (not created).
+pub fn tmp(tag: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dustcal-{tag}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+// ---------------------------------------------------------------------------------------
+// The outputs of a finished run.
+// ---------------------------------------------------------------------------------------
+
+/// `summary.json` of a finished run in `dir`, as a JSON object.
+#[allow(dead_code)]
+pub fn read_summary(dir: &Path) -> Map<String, Value> {
+    let summary: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).expect("summary.json"))
+            .expect("summary parses");
+    summary.as_object().expect("an object").clone()
+}
+
+/// What a finished run leaves: series bytes and summary.
+#[allow(dead_code)]
+#[derive(Debug, Clone)]
+pub struct Finished {
+    pub series: Vec<u8>,
+    pub summary: Map<String, Value>,
+}
+
+#[allow(dead_code)]
+pub fn read_finished(dir: &Path) -> Finished {
+    Finished {
+        series: std::fs::read(dir.join("series.csv")).expect("series.csv"),
+        summary: read_summary(dir),
+    }
+}
+
+/// The same summary keys with the same values, key by key, except the keys in `excluded`
+/// (those that measure wall-clock time or the machine, not the physics).
+#[allow(dead_code)]
+pub fn assert_same_summary(
+    a: &Map<String, Value>,
+    b: &Map<String, Value>,
+    excluded: &[&str],
+    what: &str,
+) {
+    let keys = |m: &Map<String, Value>| {
+        let mut k: Vec<String> = m
+            .keys()
+            .filter(|k| !excluded.contains(&k.as_str()))
+            .cloned()
+            .collect();
+        k.sort();
+        k
+    };
+    assert_eq!(keys(a), keys(b), "{what}: summary keys differ");
+    for k in keys(a) {
+        assert_eq!(a[&k], b[&k], "{what}: summary key `{k}` differs");
+    }
+}
+
+/// A finished run removes its checkpoint.
+#[allow(dead_code)]
+pub fn assert_checkpoint_removed(checkpoint: &Path, what: &str) {
+    assert!(
+        !checkpoint.exists(),
+        "{what}: a finished run removes its checkpoint"
+    );
+}
+
+/// Same series bytes and same summary values (the keys in `excluded` excepted); the run `b`
+/// removed its `checkpoint` when it finished.
+#[allow(dead_code)]
+pub fn assert_same_run(
+    a: &Finished,
+    b: &Finished,
+    excluded: &[&str],
+    what: &str,
+    checkpoint: &Path,
+) {
+    assert!(
+        a.series == b.series,
+        "{what}: series.csv differs from the uninterrupted run"
+    );
+    assert_same_summary(&a.summary, &b.summary, excluded, what);
+    assert_checkpoint_removed(checkpoint, what);
+}
+
+/// The tables a sweep writes (`tensile.csv`, `tensile_vs_nc.csv`, `runs.csv`), as bytes.
+#[allow(dead_code)]
+pub fn sweep_tables(dir: &Path) -> Vec<Vec<u8>> {
+    ["tensile.csv", "tensile_vs_nc.csv", "runs.csv"]
+        .iter()
+        .map(|t| std::fs::read(dir.join(t)).unwrap())
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------
+// The real binary.
+// ---------------------------------------------------------------------------------------
+
+/// `dustcal <sub> <scene> --out <dir>`: stdout dropped, stderr piped.
+#[allow(dead_code)]
+pub fn binary(sub: &str, scene: &Path, dir: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dustcal"));
+    c.arg(sub)
+        .arg(scene)
+        .arg("--out")
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    c
+}
+
+/// `dustcal run <scene> --out <dir> --quiet <extra…>` on `threads` rayon threads.
+#[allow(dead_code)]
+pub fn grain_run(scene: &Path, dir: &Path, extra: &[&str], threads: usize) -> Command {
+    let mut c = binary("run", scene, dir);
+    c.arg("--quiet")
+        .args(extra)
+        .env("RAYON_NUM_THREADS", threads.to_string());
+    c
+}
+
+/// `dustcal sph <scene> --out <dir> --threads <threads> <extra…>`.
+#[allow(dead_code)]
+pub fn sph_run(scene: &Path, dir: &Path, extra: &[&str], threads: usize) -> Command {
+    let mut c = binary("sph", scene, dir);
+    c.arg("--threads").arg(threads.to_string()).args(extra);
+    c
+}
+
+/// Waits for a spawned run to end: (exit code, −1 when a signal ended it; stderr).
+#[allow(dead_code)]
+pub fn finish(c: Child) -> (i32, String) {
+    let o = c.wait_with_output().expect("the run ends");
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// Runs `cmd` to the end and asserts that `what` (the run) succeeded; returns its stderr.
+#[allow(dead_code)]
+pub fn assert_succeeds(mut cmd: Command, what: &str) -> String {
+    let (code, err) = finish(cmd.spawn().unwrap());
+    assert_eq!(code, 0, "{what} succeeds: {err}");
+    err
+}
+
+/// Runs `cmd` (the uninterrupted reference run) to the end, asserting that it succeeded;
+/// returns its wall time [s].
+#[allow(dead_code)]
+pub fn timed_reference(cmd: Command) -> f64 {
+    let t = Instant::now();
+    assert_succeeds(cmd, "the reference run");
+    t.elapsed().as_secs_f64()
+}
+
+/// Runs `cmd` (a run with `--resume`) to the end: it succeeds and says it resumed.
+#[allow(dead_code)]
+pub fn assert_resumes(cmd: Command) {
+    let err = assert_succeeds(cmd, "the resumed run");
+    assert!(err.contains("resuming"), "it says it resumed: {err}");
+}
+
+/// Polls every 2 ms until `ready()`; fails if the child ends first or `limit` passes.
+#[allow(dead_code)]
+pub fn wait_until(child: &mut Child, what: &str, limit: Duration, ready: impl Fn() -> bool) {
+    let t = Instant::now();
+    while !ready() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before {what}"
+        );
+        assert!(t.elapsed() < limit, "no {what} within {limit:?}");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Kills a run that is still going (`context` says what the test waited for) with SIGKILL:
+/// no handler runs, no last checkpoint is written. It ends unsuccessfully, without a
+/// summary in `dir`.
+#[allow(dead_code)]
+pub fn sigkill(child: &mut Child, dir: &Path, context: &str) {
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run must still be going when it is killed ({context})"
+    );
+    child.kill().unwrap(); // SIGKILL on Unix.
+    assert!(!child.wait().unwrap().success());
+    assert!(!dir.join("summary.json").exists(), "killed mid-way");
+}
+
+/// Sends SIGINT (what Ctrl-C sends) to a run that is still going: it writes its
+/// `checkpoint`, says how to continue and exits with 130, without a summary in `dir`.
+#[allow(dead_code)]
+pub fn ctrl_c(mut child: Child, dir: &Path, checkpoint: &Path) {
+    assert!(child.try_wait().unwrap().is_none(), "still running");
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let (code, err) = finish(child);
+    assert_eq!(code, 130, "Ctrl-C exits with 130: {err}");
+    assert!(
+        err.contains("interrupted at step") && err.contains("--resume"),
+        "it says how to continue: {err}"
+    );
+    assert!(checkpoint.exists());
+    assert!(!dir.join("summary.json").exists());
+}
+
+// ---------------------------------------------------------------------------------------
+// In-process runs stopped after given steps.
+// ---------------------------------------------------------------------------------------
+
+/// Options of a quiet in-process run without periodic checkpoints, stopped (as a Ctrl-C
+/// would stop it) after `stop` steps when given.
+#[allow(dead_code)]
+pub fn opts(resume: Resume, stop: Option<u64>) -> RunOptions {
+    RunOptions {
+        quiet: true,
+        checkpoint: Policy {
+            every_seconds: 0.0,
+            every_steps: None,
+            stop_after_steps: stop,
+        },
+        resume,
+        allow_other_build: false,
+    }
+}
+
+/// Runs `scene` into `dir` (resuming per `resume`) and stops it after `stop` steps; asserts
+/// that it stopped there and returns the checkpoint it wrote.
+#[allow(dead_code)]
+pub fn run_and_stop(scene: &Scene, dir: &Path, resume: Resume, stop: u64, name: &str) -> PathBuf {
+    match run_scene_with(scene, dir, &opts(resume, Some(stop))) {
+        Err(RunError::Interrupted { step, checkpoint }) => {
+            assert_eq!(step, stop, "{name}: stops at the step asked for");
+            checkpoint
+        }
+        other => panic!("{name}: expected an interruption at {stop}, got {other:?}"),
+    }
+}
