@@ -20,6 +20,10 @@ use crate::walls::{Wall, WallModifiers};
 
 type V3 = Vector3<f64>;
 
+/// Default pull ramp [µm]: t_r = 6 µs at 10 cm/s, ≈ 10× the wave transit of a 15 µm cake
+/// (measured in `sweeps/tensile-pull-start.toml`).
+pub const DEFAULT_PULL_RAMP_UM: f64 = 0.3;
+
 /// `[experiment] kind = "tensile"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -29,10 +33,12 @@ pub struct TensileParams {
     /// Distance the top plate travels [µm].
     pub pull_distance_um: f64,
     /// Displacement over which the top plate accelerates linearly from rest to the pull
-    /// speed [µm]; 0 = the paper's constant speed from the first step. A velocity step
-    /// launches a stress wave of ρ c v (acoustic impedance × speed), kPa-sized at 10 cm/s
-    /// in compact cakes, which can pass for the peak; a ramp longer than the wave's transit
-    /// (t_r = 2 d_r / v ≫ L / c) removes it (docs/experiments.md, "Start of the pull").
+    /// speed [µm] (default 0.3); 0 = constant speed from the first step, as the original
+    /// code does. A velocity step launches a stress wave of ρ c v (acoustic impedance ×
+    /// speed), kPa-sized at 10 cm/s, which breaks bonds before the quasi-static peak (T
+    /// measured 30–50 % low at φ = 0.27–0.40) or passes for the peak in compact cakes; a
+    /// ramp longer than the wave's transit (t_r = 2 d_r / v ≫ L / c) removes it
+    /// (docs/experiments.md, "Start of the pull").
     pub pull_ramp_um: f64,
     /// Push phase (`[experiment.push]`).
     pub push: Push,
@@ -63,7 +69,7 @@ impl Default for TensileParams {
         Self {
             pull_speed_cm_s: 10.0,
             pull_distance_um: 10.0,
-            pull_ramp_um: 0.0,
+            pull_ramp_um: DEFAULT_PULL_RAMP_UM,
             push: Push::default(),
             side_walls: true,
             gap_radii: box_walls::DEFAULT_GAP_RADII,
