@@ -281,18 +281,23 @@ impl NeighborList {
 mod tests {
     use super::*;
 
+    /// Uniform numbers in [0, 1) from a 64-bit LCG (Knuth's MMIX constants), seeded.
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
     #[test]
     fn open_3d_search_with_cell_skipping_matches_brute_force() {
         // 3D, no periodic axis: the slab-gap skip of far cells must keep every candidate,
         // also for particles on cell faces (lattice points at multiples of the radius) and
         // with a far outlier that coarsens the grid and is clamped into an edge cell.
-        let mut s = 99u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = uniform(99);
         let radius = 0.25;
         let mut pos: Vec<Vector3<f64>> = (0..600)
             .map(|_| Vector3::new(rnd(), rnd(), 1.5 * rnd()))
@@ -324,13 +329,7 @@ mod tests {
     #[test]
     fn matches_brute_force_with_periodic_axis() {
         let mut pos = Vec::new();
-        let mut s = 12345u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = uniform(12345);
         for _ in 0..400 {
             pos.push(Vector3::new(rnd(), 2.0 * rnd(), 0.0));
         }
