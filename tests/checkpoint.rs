@@ -192,6 +192,7 @@ height_um = 6.0
 kind = "tensile"
 pull_speed_cm_s = 20.0
 pull_distance_um = 0.05
+pull_ramp_um = 0.0
 window_steps = 25
 push = { distance_radii = 0.01, speed_cm_s = 2.0, hold_steps = 200 }
 precompact = { target_phi = 0.2, wall_speed_cm_s = 100.0, hold_steps = 100 }
@@ -517,6 +518,7 @@ size_um = [3.0, 4.0, 3.0]
 [base.experiment]
 kind = "tensile"
 pull_distance_um = 0.003
+pull_ramp_um = 0.0
 window_steps = 20
 side_walls = false
 push = { distance_radii = 0.002, speed_cm_s = 1.0, hold_steps = 200 }

@@ -163,7 +163,9 @@ fn shear_at_zero_speed_gives_zero_traction() {
         "shear-still",
     );
     let moving = run(
-        &format!("{SHEAR_SLAB}shear_speed_cm_s = 10.0\nshear_distance_um = 0.01\n"),
+        &format!(
+            "{SHEAR_SLAB}shear_speed_cm_s = 10.0\nshear_distance_um = 0.01\nshear_ramp_um = 0.0\n"
+        ),
         "shear-moving",
     );
     let t0 = still.get_f64("max_abs_traction_Pa").unwrap();

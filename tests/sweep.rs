@@ -20,6 +20,7 @@ size_um = [4.0, 5.0, 4.0]
 [base.experiment]
 kind = "tensile"
 pull_distance_um = 0.003
+pull_ramp_um = 0.0
 window_steps = 20
 side_walls = false
 push = { distance_radii = 0.002, speed_cm_s = 1.0 }

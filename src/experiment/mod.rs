@@ -255,3 +255,85 @@ pub(crate) fn dissipation(l: &crate::ledger::Ledger) -> [f64; 9] {
         l.glue_work,
     ]
 }
+
+/// Default speed ramp of a moving plate [µm] (tensile pull and shear): t_r = 6 µs at
+/// 10 cm/s, ≈ 10× the wave transit of a 15 µm cake (measured in
+/// `sweeps/tensile-pull-start.toml`).
+pub const DEFAULT_RAMP_UM: f64 = 0.3;
+
+/// Speed of a plate during its step `k` (0-based) at Δt = `dt` [cm s⁻¹]: `speed`, or a
+/// linear ramp from rest over the first `ramp_um` of travel (ramp time t_r = 2 d_r / v),
+/// evaluated at the step's mid-time so that the ramp travels d_r to within one step.
+/// A velocity step would launch a stress wave of ρ c v (docs/experiments.md, "Start of
+/// the pull").
+pub(crate) fn ramped_speed(speed: f64, ramp_um: f64, k: u64, dt: f64) -> f64 {
+    if speed <= 0.0 || ramp_um <= 0.0 {
+        return speed;
+    }
+    let ramp_time = 2.0 * ramp_um * crate::material::CM_PER_UM / speed;
+    speed * ((k as f64 + 0.5) * dt / ramp_time).min(1.0)
+}
+
+/// Steps for a plate ramped over `ramp_um` to travel `distance_um` at `speed` [cm s⁻¹].
+/// With t_r = 2 d_r / v the plate has travelled v t² / (2 t_r) at t ≤ t_r and
+/// v (t − t_r / 2) after, so D takes (D + d_r) / v when D ≥ d_r, else 2 √(d_r D) / v.
+pub(crate) fn ramped_steps(distance_um: f64, ramp_um: f64, speed: f64, dt: f64) -> u64 {
+    let (d, dr) = (distance_um, ramp_um.max(0.0));
+    let equivalent_um = if d >= dr { d + dr } else { 2.0 * (dr * d).sqrt() };
+    (equivalent_um * crate::material::CM_PER_UM / (speed * dt)).ceil() as u64
+}
+
+/// Checks a ramp length: finite and ≥ 0.
+pub(crate) fn validate_ramp(key: &str, ramp_um: f64) -> Result<(), InputError> {
+    if ramp_um.is_finite() && ramp_um >= 0.0 {
+        Ok(())
+    } else {
+        Err(InputError::invalid(
+            key,
+            "must be a non-negative displacement in µm (0 = full speed from the first step)",
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ramp_starts_from_rest_and_is_linear() {
+        let dt = 2e-10; // [s]
+        // d_r = 0.5 µm at 10 cm/s: t_r = 2 d_r / v = 1e-5 s = 50 000 steps.
+        let v0 = ramped_speed(10.0, 0.5, 0, dt);
+        assert!(v0 > 0.0 && v0 < 1e-3, "first step at {v0} cm/s");
+        let mid = ramped_speed(10.0, 0.5, 24_999, dt);
+        assert!((mid - 5.0).abs() < 1e-3, "half the ramp: {mid} cm/s");
+        assert_eq!(ramped_speed(10.0, 0.5, 50_000, dt), 10.0);
+        assert_eq!(
+            ramped_speed(10.0, 0.0, 0, dt),
+            10.0,
+            "no ramp: full speed at once"
+        );
+        assert_eq!(
+            ramped_speed(0.0, 0.5, 7, dt),
+            0.0,
+            "a plate at rest stays at rest"
+        );
+    }
+
+    #[test]
+    fn ramped_travel_is_the_distance_plus_nothing() {
+        let dt = 2e-10;
+        // 2 µm > D: the plate never reaches full speed.
+        for ramp in [0.0, 0.1, 0.3, 1.5, 2.0] {
+            let n = ramped_steps(1.5, ramp, 10.0, dt);
+            let d: f64 = (0..n)
+                .map(|k| ramped_speed(10.0, ramp, k, dt) * dt)
+                .sum::<f64>()
+                / crate::material::CM_PER_UM;
+            assert!((d - 1.5).abs() < 5e-5, "ramp {ramp} µm: travelled {d} µm");
+        }
+        assert!(validate_ramp("k", -0.1).is_err());
+        assert!(validate_ramp("k", f64::NAN).is_err());
+        assert!(validate_ramp("k", 0.0).is_ok());
+    }
+}

@@ -13,7 +13,7 @@ use super::{Precompact, Push, positive, um};
 use crate::effects::Glue;
 use crate::engine::Simulation;
 use crate::error::{InputError, RunError};
-use crate::material::{CM_PER_UM, PA_PER_BA};
+use crate::material::PA_PER_BA;
 use crate::output::{Series, Summary};
 use crate::scene::Scene;
 use crate::walls::{Wall, WallModifiers};
@@ -28,6 +28,10 @@ pub struct ShearParams {
     pub shear_speed_cm_s: f64,
     /// Distance the top plate travels [µm].
     pub shear_distance_um: f64,
+    /// Displacement over which the top plate accelerates linearly from rest to the shear
+    /// speed [µm] (default 0.3, as the tensile pull's `pull_ramp_um`; 0 = full speed from
+    /// the first step, as the original code): a velocity step launches a shear wave.
+    pub shear_ramp_um: f64,
     /// Run exactly this many shear steps instead (required when the speed is 0).
     pub steps: Option<u64>,
     pub push: Push,
@@ -43,6 +47,7 @@ impl Default for ShearParams {
         Self {
             shear_speed_cm_s: 10.0,
             shear_distance_um: 10.0,
+            shear_ramp_um: super::DEFAULT_RAMP_UM,
             steps: None,
             push: Push::default(),
             gap_radii: box_walls::DEFAULT_GAP_RADII,
@@ -62,6 +67,7 @@ impl ShearParams {
                 "must be a non-negative speed in cm/s (e.g. 10)",
             ));
         }
+        super::validate_ramp("experiment.shear_ramp_um", self.shear_ramp_um)?;
         if self.shear_speed_cm_s == 0.0 && self.steps.is_none() {
             return Err(InputError::invalid(
                 "experiment.steps",
@@ -125,6 +131,13 @@ pub(crate) struct ShearMain {
     series: Series,
 }
 
+impl ShearSpec {
+    /// Speed of the top plate during shear step `k` (0-based) [cm s⁻¹].
+    fn shear_speed(&self, k: u64, dt: f64) -> f64 {
+        super::ramped_speed(self.0.shear_speed_cm_s, self.0.shear_ramp_um, k, dt)
+    }
+}
+
 impl PlateSpec for ShearSpec {
     type Main = ShearMain;
     const NAME: &'static str = "shear";
@@ -153,12 +166,12 @@ impl PlateSpec for ShearSpec {
     fn main_steps(&self, dt: f64) -> u64 {
         let p = &self.0;
         p.steps.unwrap_or_else(|| {
-            (p.shear_distance_um * CM_PER_UM / (p.shear_speed_cm_s * dt)).ceil() as u64
+            super::ramped_steps(p.shear_distance_um, p.shear_ramp_um, p.shear_speed_cm_s, dt)
         })
     }
 
     fn begin(&self, sim: &mut Simulation, _: &PlateStart) -> ShearMain {
-        sim.walls[TOP].velocity = V3::new(self.0.shear_speed_cm_s, 0.0, 0.0);
+        sim.walls[TOP].velocity = V3::new(self.shear_speed(0, sim.dt), 0.0, 0.0);
         ShearMain {
             x0: sim.walls[TOP].position.x,
             k: 0,
@@ -195,6 +208,7 @@ impl PlateSpec for ShearSpec {
         if sh.k >= n {
             return Ok(false);
         }
+        sim.walls[TOP].velocity = V3::new(self.shear_speed(sh.k, sim.dt), 0.0, 0.0);
         sim.step()?;
         sh.k += 1;
         let k = sh.k;
@@ -271,6 +285,7 @@ impl PlateSpec for ShearSpec {
         );
         s.set("shear_steps", at.fit.main_steps);
         s.set("shear_speed_cm_s", p.shear_speed_cm_s);
+        s.set("shear_ramp_um", p.shear_ramp_um);
         s.set("shear_distance_um", um(sim.walls[TOP].position.x - sh.x0));
         sh.series
     }

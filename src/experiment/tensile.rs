@@ -20,10 +20,6 @@ use crate::walls::{Wall, WallModifiers};
 
 type V3 = Vector3<f64>;
 
-/// Default pull ramp [µm]: t_r = 6 µs at 10 cm/s, ≈ 10× the wave transit of a 15 µm cake
-/// (measured in `sweeps/tensile-pull-start.toml`).
-pub const DEFAULT_PULL_RAMP_UM: f64 = 0.3;
-
 /// `[experiment] kind = "tensile"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -69,7 +65,7 @@ impl Default for TensileParams {
         Self {
             pull_speed_cm_s: 10.0,
             pull_distance_um: 10.0,
-            pull_ramp_um: DEFAULT_PULL_RAMP_UM,
+            pull_ramp_um: super::DEFAULT_RAMP_UM,
             push: Push::default(),
             side_walls: true,
             gap_radii: box_walls::DEFAULT_GAP_RADII,
@@ -96,12 +92,7 @@ impl TensileParams {
             self.pull_distance_um,
             "give the pull distance in µm",
         )?;
-        if !(self.pull_ramp_um.is_finite() && self.pull_ramp_um >= 0.0) {
-            return Err(InputError::invalid(
-                "experiment.pull_ramp_um",
-                "must be a non-negative displacement in µm (0 = constant speed from the start)",
-            ));
-        }
+        super::validate_ramp("experiment.pull_ramp_um", self.pull_ramp_um)?;
         self.push.validate("experiment.push")?;
         if !(self.gap_radii.is_finite() && self.gap_radii >= 0.0) {
             return Err(InputError::invalid(
@@ -201,17 +192,9 @@ fn touching(sim: &Simulation, k: usize) -> u64 {
 }
 
 impl TensileSpec {
-    /// Speed of the top plate during pull step `k` (0-based) at Δt = `dt` [cm s⁻¹]: the
-    /// pull speed, or a linear ramp from rest over the first `pull_ramp_um` (evaluated at
-    /// the step's mid-time, so the ramp travels d_r to within one step's travel).
+    /// Speed of the top plate during pull step `k` (0-based) [cm s⁻¹].
     fn pull_speed(&self, k: u64, dt: f64) -> f64 {
-        let p = &self.0;
-        let v = p.pull_speed_cm_s;
-        let ramp_time = 2.0 * p.pull_ramp_um * crate::material::CM_PER_UM / v;
-        if ramp_time <= 0.0 {
-            return v;
-        }
-        v * ((k as f64 + 0.5) * dt / ramp_time).min(1.0)
+        super::ramped_speed(self.0.pull_speed_cm_s, self.0.pull_ramp_um, k, dt)
     }
 }
 
@@ -235,12 +218,8 @@ impl PlateSpec for TensileSpec {
     }
 
     fn main_steps(&self, dt: f64) -> u64 {
-        // With a ramp of duration t_r = 2 d_r / v the plate is at v (t − t_r / 2) after
-        // t ≥ t_r, so travelling D takes (D + d_r) / v.
         let p = &self.0;
-        ((p.pull_distance_um + p.pull_ramp_um) * crate::material::CM_PER_UM
-            / (p.pull_speed_cm_s * dt))
-            .ceil() as u64
+        super::ramped_steps(p.pull_distance_um, p.pull_ramp_um, p.pull_speed_cm_s, dt)
     }
 
     fn begin(&self, sim: &mut Simulation, _: &PlateStart) -> Pull {
@@ -432,53 +411,23 @@ impl PlateSpec for TensileSpec {
 mod tests {
     use super::*;
 
-    /// Distance the top plate travels in the pull's `main_steps` [µm].
-    fn travel_um(p: &TensileParams, dt: f64) -> f64 {
-        let spec = TensileSpec(p.clone());
-        let n = spec.main_steps(dt);
-        (0..n).map(|k| spec.pull_speed(k, dt) * dt).sum::<f64>() / crate::material::CM_PER_UM
-    }
-
     #[test]
     fn ramped_pull_travels_the_pull_distance() {
         let dt = 2e-10; // [s]
         for ramp in [0.0, 0.05, 0.3, 1.0] {
-            let p = TensileParams {
+            let spec = TensileSpec(TensileParams {
                 pull_speed_cm_s: 10.0,
                 pull_distance_um: 2.0,
                 pull_ramp_um: ramp,
                 ..Default::default()
-            };
+            });
+            let n = spec.main_steps(dt);
+            let d: f64 = (0..n).map(|k| spec.pull_speed(k, dt) * dt).sum::<f64>()
+                / crate::material::CM_PER_UM;
             // One step moves the plate v Δt = 2e-5 µm: the travel is D to within a step.
-            let d = travel_um(&p, dt);
             assert!((d - 2.0).abs() < 5e-5, "ramp {ramp} µm: travelled {d} µm");
-            let spec = TensileSpec(p);
-            let v_end = spec.pull_speed(spec.main_steps(dt) - 1, dt);
-            assert_eq!(
-                v_end, 10.0,
-                "ramp {ramp} µm: the plate ends at the pull speed"
-            );
+            assert_eq!(spec.pull_speed(n - 1, dt), 10.0, "ends at the pull speed");
         }
-    }
-
-    #[test]
-    fn ramp_starts_from_rest_and_is_linear() {
-        let dt = 2e-10;
-        let spec = TensileSpec(TensileParams {
-            pull_speed_cm_s: 10.0,
-            pull_ramp_um: 0.5,
-            ..Default::default()
-        });
-        // t_r = 2 d_r / v = 1e-5 s = 50 000 steps.
-        let v0 = spec.pull_speed(0, dt);
-        assert!(v0 > 0.0 && v0 < 1e-3, "first step at {v0} cm/s");
-        let mid = spec.pull_speed(24_999, dt);
-        assert!((mid - 5.0).abs() < 1e-3, "half the ramp: {mid} cm/s");
-        assert_eq!(spec.pull_speed(50_000, dt), 10.0);
-        assert_eq!(
-            TensileSpec(TensileParams::default()).pull_speed(0, dt),
-            10.0
-        );
     }
 
     #[test]
