@@ -279,7 +279,11 @@ pub(crate) fn ramped_speed(speed: f64, ramp_um: f64, k: u64, dt: f64) -> f64 {
 /// v (t − t_r / 2) after, so D takes (D + d_r) / v when D ≥ d_r, else 2 √(d_r D) / v.
 pub(crate) fn ramped_steps(distance_um: f64, ramp_um: f64, speed: f64, dt: f64) -> u64 {
     let (d, dr) = (distance_um, ramp_um.max(0.0));
-    let equivalent_um = if d >= dr { d + dr } else { 2.0 * (dr * d).sqrt() };
+    let equivalent_um = if d >= dr {
+        d + dr
+    } else {
+        2.0 * (dr * d).sqrt()
+    };
     (equivalent_um * crate::material::CM_PER_UM / (speed * dt)).ceil() as u64
 }
 
