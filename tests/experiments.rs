@@ -244,7 +244,26 @@ fn quick_scenes_match_the_paper() {
     }
 }
 
-/// The early stop of a pull (`stop_below_fraction`) waits for `stop_after_um` of pull:
+/// Every shipped scene parses and validates (unknown keys are errors, so a renamed key in
+/// a scene file fails here rather than in a user's hands), and the quick tensile and
+/// shear scenes ramp their plates over 0.3 µm as documented.
+#[test]
+fn shipped_scenes_parse_and_validate() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let path = e.unwrap().path();
+        if path.extension().is_some_and(|x| x == "toml") {
+            Scene::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            n += 1;
+        }
+    }
+    assert!(n >= 13, "the shipped scenes are there: {n}");
+    let text = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
+    assert!(text("tensile-quick.toml").contains("pull_ramp_um = 0.3"));
+    assert!(text("shear-quick.toml").contains("shear_ramp_um = 0.3"));
+}
+
 /// the lattice slab snaps within 0.01 µm, so without the wait the pull ends 0.5 µm
 /// after the rupture; with it, not before stop_after_um + 0.5 µm.
 #[test]
