@@ -30,16 +30,8 @@ enum Command {
         quiet: bool,
         #[command(flatten)]
         ckpt: CheckpointArgs,
-        /// Continue the interrupted run from DIR/checkpoint.dcc (bit-identical result).
-        #[arg(long, conflicts_with = "fresh")]
-        resume: bool,
-        /// Discard a checkpoint in DIR and start the run over.
-        #[arg(long)]
-        fresh: bool,
-        /// With --resume: accept a checkpoint written by another build of dustcal (the
-        /// result is then not guaranteed to be bit-identical).
-        #[arg(long, requires = "resume")]
-        allow_other_build: bool,
+        #[command(flatten)]
+        resume: ResumeArgs,
     },
     /// Build the sample of a scene and write it (DIR/sample.dcs, DIR/sample.xyz); a
     /// `method = "compaction"` build checkpoints and resumes like a run.
@@ -51,15 +43,8 @@ enum Command {
         quiet: bool,
         #[command(flatten)]
         ckpt: CheckpointArgs,
-        /// Continue the interrupted build from DIR/checkpoint.dcc (bit-identical result).
-        #[arg(long, conflicts_with = "fresh")]
-        resume: bool,
-        /// Discard a checkpoint in DIR and start the build over.
-        #[arg(long)]
-        fresh: bool,
-        /// With --resume: accept a checkpoint written by another build of dustcal.
-        #[arg(long, requires = "resume")]
-        allow_other_build: bool,
+        #[command(flatten)]
+        resume: ResumeArgs,
     },
     /// Run (or resume) a sweep: DIR/runs/…, DIR/tensile.csv | shear.csv | compression.csv.
     Sweep {
@@ -120,6 +105,33 @@ impl CheckpointArgs {
     }
 }
 
+/// What to do with a checkpoint left in the output directory (docs/checkpoints.md).
+#[derive(clap::Args)]
+struct ResumeArgs {
+    /// Continue the interrupted run or build from DIR/checkpoint.dcc (bit-identical result).
+    #[arg(long, conflicts_with = "fresh")]
+    resume: bool,
+    /// Discard a checkpoint in DIR and start over.
+    #[arg(long)]
+    fresh: bool,
+    /// With --resume: accept a checkpoint written by another build of dustcal (the
+    /// result is then not guaranteed to be bit-identical).
+    #[arg(long, requires = "resume")]
+    allow_other_build: bool,
+}
+
+impl ResumeArgs {
+    fn mode(&self) -> dustcal::run::Resume {
+        if self.resume {
+            dustcal::run::Resume::Require
+        } else if self.fresh {
+            dustcal::run::Resume::Fresh
+        } else {
+            dustcal::run::Resume::Refuse
+        }
+    }
+}
+
 /// Exit status of a run stopped by Ctrl-C / SIGTERM (128 + SIGINT).
 const EXIT_INTERRUPTED: u8 = 130;
 
@@ -173,8 +185,6 @@ fn main() -> ExitCode {
             quiet,
             ckpt,
             resume,
-            fresh,
-            allow_other_build,
         }
         | Command::Generate {
             scene,
@@ -182,20 +192,12 @@ fn main() -> ExitCode {
             quiet,
             ckpt,
             resume,
-            fresh,
-            allow_other_build,
         } => {
             let opts = dustcal::run::RunOptions {
                 quiet,
                 checkpoint: ckpt.policy(),
-                resume: if resume {
-                    dustcal::run::Resume::Require
-                } else if fresh {
-                    dustcal::run::Resume::Fresh
-                } else {
-                    dustcal::run::Resume::Refuse
-                },
-                allow_other_build,
+                resume: resume.mode(),
+                allow_other_build: resume.allow_other_build,
             };
             run(&scene, &out, &opts, generate_only)
         }
