@@ -32,10 +32,24 @@ pub const MAX_DT_FRACTION: f64 = 0.05;
 pub const DEFAULT_DT_FRACTION: f64 = 1.0 / 40.0;
 /// Default Verlet skin in grain radii.
 pub const DEFAULT_SKIN_RADII: f64 = 0.1;
-/// Pairs per parallel work item. Fixed, so that sums do not depend on the thread count.
-const PAIR_CHUNK: usize = 2048;
-/// Grains per parallel work item.
-const GRAIN_CHUNK: usize = 2048;
+/// Grains per partial sum of [`det_sum`] (energies): fixed, so that the sums depend on
+/// neither the thread count nor the grain count's chunking below.
+const SUM_CHUNK: usize = 2048;
+
+/// Pairs per parallel work item of the pair kernel: about 1/32 of the list, between 256
+/// and 2048, so that a small cake still gives both threads many items (issue 8: a
+/// 2,000-grain cake had 6 items). Set by the data alone, never by the thread count, so the
+/// kernel's per-chunk tallies are summed in the same order on any number of threads.
+fn pair_chunk(pairs: usize) -> usize {
+    (pairs / 32).clamp(256, 2048)
+}
+
+/// Grains per parallel work item of the per-grain passes (predictor, gather): about 1/32
+/// of the grains, between 64 and 2048. Each grain is updated on its own, so the chunking
+/// changes no result; only [`det_sum`] sums across grains, with its own fixed chunk.
+fn grain_chunk(grains: usize) -> usize {
+    (grains / 32).clamp(64, 2048)
+}
 
 /// The shortest contact period that bounds Δt: the sliding period P_slide, or the normal
 /// period T_n when the sliding spring is made soft (md-model §5.2 assumes sliding is the
@@ -85,7 +99,7 @@ pub fn time_step(material: &Material, fraction: f64) -> Result<f64, InputError> 
 /// thread count.
 fn det_sum<T: Sync>(items: &[T], f: impl Fn(&T) -> f64 + Sync) -> f64 {
     let parts: Vec<f64> = items
-        .par_chunks(GRAIN_CHUNK)
+        .par_chunks(SUM_CHUNK)
         .map(|c| c.iter().map(&f).sum())
         .collect();
     parts.iter().sum()
@@ -118,7 +132,7 @@ impl KernelVisitor for PairPass<'_, '_> {
     type Out = Tally;
     fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(self) -> Tally {
         let p = self.pairs;
-        let grains = p.chunk_grains(PAIR_CHUNK).to_vec();
+        let grains = p.chunk_grains(pair_chunk(p.len())).to_vec();
         let pairs: Vec<usize> = grains.iter().map(|&g| p.first[g] as usize).collect();
         let ij: Vec<&[[u32; 2]]> = pairs.windows(2).map(|w| &p.ij[w[0]..w[1]]).collect();
         let mut active = split_at_bounds(&mut p.active, &pairs).into_iter();
@@ -563,16 +577,14 @@ impl Simulation {
         let views = self.wall_views();
         if mode == Pass::Frozen {
             let pos = &self.pos;
+            let gc = grain_chunk(pos.len());
             self.kin
                 .resize(pos.len(), GrainKinematics::at_rest(V3::zeros()));
-            self.kin
-                .par_chunks_mut(GRAIN_CHUNK)
-                .enumerate()
-                .for_each(|(c, ks)| {
-                    for (o, k) in ks.iter_mut().enumerate() {
-                        *k = GrainKinematics::at_rest(pos[c * GRAIN_CHUNK + o]);
-                    }
-                });
+            self.kin.par_chunks_mut(gc).enumerate().for_each(|(c, ks)| {
+                for (o, k) in ks.iter_mut().enumerate() {
+                    *k = GrainKinematics::at_rest(pos[c * gc + o]);
+                }
+            });
         }
         let base_force = if self.effects.gravity {
             V3::new(0.0, -GRAVITY_CM_S2 * m.mass, 0.0)
@@ -658,15 +670,16 @@ impl Simulation {
         let inv_m = 1.0 / self.material.mass;
         let inv_i = 1.0 / self.material.moment_of_inertia;
         let (f0, t0, kin) = (&self.force, &self.torque, &self.kinematic);
+        let gc = grain_chunk(self.force_new.len());
         self.force_new
-            .par_chunks_mut(GRAIN_CHUNK)
-            .zip(self.torque_new.par_chunks_mut(GRAIN_CHUNK))
-            .zip(self.vel.par_chunks_mut(GRAIN_CHUNK))
-            .zip(self.omega.par_chunks_mut(GRAIN_CHUNK))
+            .par_chunks_mut(gc)
+            .zip(self.torque_new.par_chunks_mut(gc))
+            .zip(self.vel.par_chunks_mut(gc))
+            .zip(self.omega.par_chunks_mut(gc))
             .enumerate()
             .for_each(|(c, (((fs, ts), vs), ws))| {
                 for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
-                    let g = c * GRAIN_CHUNK + o;
+                    let g = c * gc + o;
                     let mut fa = *f;
                     let mut ta = *t;
                     for &k in &p.by_j[p.by_j_first[g] as usize..p.by_j_first[g + 1] as usize] {
@@ -765,17 +778,18 @@ impl Simulation {
         let with_rot = self.layout.pointers;
         self.kin
             .resize(self.pos.len(), GrainKinematics::at_rest(V3::zeros()));
+        let gc = grain_chunk(self.pos.len());
         let parts: Vec<f64> = self
             .pos
-            .par_chunks_mut(GRAIN_CHUNK)
-            .zip(self.vel.par_chunks(GRAIN_CHUNK))
-            .zip(self.force.par_chunks(GRAIN_CHUNK))
-            .zip(self.kin.par_chunks_mut(GRAIN_CHUNK))
+            .par_chunks_mut(gc)
+            .zip(self.vel.par_chunks(gc))
+            .zip(self.force.par_chunks(gc))
+            .zip(self.kin.par_chunks_mut(gc))
             .enumerate()
             .map(|(c, (((x, v), f), ks))| {
                 let mut m = 0.0f64;
                 for o in 0..x.len() {
-                    let g = c * GRAIN_CHUNK + o;
+                    let g = c * gc + o;
                     let acc = if kin[g] { V3::zeros() } else { f[o] * inv_m };
                     x[o] += dt * v[o] + 0.5 * dt * dt * acc;
                     let d = (x[o] - ref_pos[g]).norm_squared();
