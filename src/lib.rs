@@ -23,5 +23,6 @@ pub mod heap;
 pub mod io;
 pub mod observe;
 pub mod output;
+pub mod parallel;
 pub mod run;
 pub mod scene;

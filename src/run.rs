@@ -334,6 +334,11 @@ impl Stage {
 
 /// Runs `scene` into `out` with checkpoints (`docs/checkpoints.md`).
 pub fn run_scene_with(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Summary, RunError> {
+    // On a pool worker, so that every step's parallel passes start in place.
+    crate::parallel::on_pool(|| run_scene_on_pool(scene, out, opts))
+}
+
+fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Summary, RunError> {
     checkpoint::validate_policy(&opts.checkpoint)?;
     std::fs::create_dir_all(out).map_err(|e| RunError::Io {
         path: out.to_path_buf(),

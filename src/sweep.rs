@@ -12,7 +12,6 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use rayon::prelude::*;
 use serde::Deserialize;
 use serde_json::Value;
 
@@ -413,11 +412,11 @@ pub fn run_sweep_with(
         Some(k) => todo.into_iter().take(k).collect(),
         None => todo,
     };
-    let threads = opts.threads.unwrap_or(file.sweep.threads);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| RunError::Input(InputError::invalid("sweep.threads", e.to_string())))?;
+    // Runs side by side (0 = as many as the global pool has threads, one per core).
+    let threads = match opts.threads.unwrap_or(file.sweep.threads) {
+        0 => rayon::current_num_threads(),
+        n => n,
+    };
     let pb = if opts.quiet {
         ProgressBar::hidden()
     } else {
@@ -444,49 +443,74 @@ pub fn run_sweep_with(
         resume: crate::run::Resume::IfPresent,
         allow_other_build: false,
     };
-    pool.install(|| {
-        todo.par_iter().for_each(|r| {
-            if crate::checkpoint::interrupted() {
-                // Ctrl-C: start nothing new; the runs in flight write their checkpoints.
-                return;
+    // Runs in flight now and at most (`runs_in_flight_max` in sweep.json).
+    let (in_flight, in_flight_max) = (AtomicUsize::new(0), AtomicUsize::new(0));
+    let run_one = |r: &RunSpec| {
+        if crate::checkpoint::interrupted() {
+            // Ctrl-C: start nothing new; the runs in flight write their checkpoints.
+            return;
+        }
+        let now = in_flight.fetch_add(1, Ordering::SeqCst) + 1;
+        in_flight_max.fetch_max(now, Ordering::SeqCst);
+        let dir = out.join(&r.dir);
+        // Each run single-threaded: the engine's sums do not depend on the thread count.
+        let result = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .map_err(|e| e.to_string())
+            .and_then(|p| {
+                p.install(
+                    || match crate::run::run_scene_with(&r.scene, &dir, &run_opts) {
+                        Err(RunError::Interrupted { .. }) => Ok(false),
+                        Err(e) => Err(e.to_string()),
+                        Ok(_) => Ok(true),
+                    },
+                )
+            });
+        match result {
+            Ok(true) => {
+                ran.fetch_add(1, Ordering::Relaxed);
             }
-            let dir = out.join(&r.dir);
-            // Each run single-threaded: the engine's sums do not depend on the thread count.
-            let result = rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
-                .build()
-                .map_err(|e| e.to_string())
-                .and_then(|p| {
-                    p.install(
-                        || match crate::run::run_scene_with(&r.scene, &dir, &run_opts) {
-                            Err(RunError::Interrupted { .. }) => Ok(false),
-                            Err(e) => Err(e.to_string()),
-                            Ok(_) => Ok(true),
-                        },
+            Ok(false) => {
+                interrupted
+                    .lock()
+                    .expect("no poisoned lock")
+                    .push(r.dir.clone());
+            }
+            Err(e) => {
+                let _ = std::fs::create_dir_all(&dir);
+                let _ = write_atomic(&dir.join("error.txt"), e.as_bytes());
+                failed
+                    .lock()
+                    .expect("no poisoned lock")
+                    .push((r.dir.clone(), e));
+            }
+        }
+        in_flight.fetch_sub(1, Ordering::SeqCst);
+        pb.inc(1);
+    };
+    // Each run on a plain thread with a one-thread pool of its own. (A rayon worker that
+    // waits for a nested pool steals further runs meanwhile: with `threads = 1` three runs
+    // were in flight at once, and their wall times overlapped.)
+    let next = AtomicUsize::new(0);
+    std::thread::scope(|s| -> Result<(), RunError> {
+        for w in 0..threads.min(todo.len()) {
+            std::thread::Builder::new()
+                .name(format!("sweep-{w}"))
+                .spawn_scoped(s, || {
+                    while let Some(r) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+                        run_one(r);
+                    }
+                })
+                .map_err(|e| {
+                    InputError::invalid(
+                        "sweep.threads",
+                        format!("cannot start {threads} run threads ({e}): use fewer"),
                     )
-                });
-            match result {
-                Ok(true) => {
-                    ran.fetch_add(1, Ordering::Relaxed);
-                }
-                Ok(false) => {
-                    interrupted
-                        .lock()
-                        .expect("no poisoned lock")
-                        .push(r.dir.clone());
-                }
-                Err(e) => {
-                    let _ = std::fs::create_dir_all(&dir);
-                    let _ = write_atomic(&dir.join("error.txt"), e.as_bytes());
-                    failed
-                        .lock()
-                        .expect("no poisoned lock")
-                        .push((r.dir.clone(), e));
-                }
-            }
-            pb.inc(1);
-        })
-    });
+                })?;
+        }
+        Ok(())
+    })?;
     pb.finish_and_clear();
     let mut failed = failed.into_inner().expect("no poisoned lock");
     failed.sort();
@@ -502,7 +526,8 @@ pub fn run_sweep_with(
         "runs_failed": failed.iter().map(|(d, e)| serde_json::json!({"dir": d, "error": e})).collect::<Vec<_>>(),
         "runs_interrupted": interrupted,
         "wall_seconds": t0.elapsed().as_secs_f64(),
-        "threads": pool.current_num_threads(),
+        "threads": threads,
+        "runs_in_flight_max": in_flight_max.load(Ordering::SeqCst),
     });
     write_atomic(
         &out.join("sweep.json"),

@@ -83,6 +83,35 @@ fn resumed_sweep_gives_the_same_tables() {
     );
 }
 
+/// `threads` bounds the runs in flight: a pool worker waiting for a run's own pool must not
+/// start the next runs meanwhile (it did: with one thread, every run of a sweep started).
+#[test]
+fn threads_bound_the_runs_in_flight() {
+    let f = SweepFile::parse(SWEEP, Path::new("resume-test.toml")).unwrap();
+    for threads in [1, 2] {
+        let out = dir(&format!("in-flight-{threads}"));
+        let r = run_sweep(
+            &f,
+            &out,
+            &SweepOptions {
+                quiet: true,
+                threads: Some(threads),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!((r.ran, r.failed.len()), (4, 0));
+        let log: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("sweep.json")).unwrap()).unwrap();
+        let max = log["runs_in_flight_max"].as_u64().unwrap();
+        assert!(
+            (1..=threads as u64).contains(&max),
+            "{threads} thread(s): {max} runs were in flight at once"
+        );
+        assert_eq!(log["threads"].as_u64(), Some(threads as u64));
+    }
+}
+
 /// Every shipped sweep parses and expands into valid scenes under each of its profiles.
 #[test]
 fn shipped_sweeps_are_valid() {

@@ -242,12 +242,17 @@ impl Driver for Bench {
         }
         let pool = self.pool()?;
         let cpu0 = if timed { process_cpu_seconds() } else { None };
-        let t = Instant::now();
-        match &pool {
-            Some(pool) => pool.install(|| sim.step())?,
-            None => sim.step()?,
-        }
-        let seconds = t.elapsed().as_secs_f64();
+        // Timed on the worker that runs the step: the hand-over into the bench's own pool
+        // is not part of a step (a run's steps all run on one worker, `parallel::on_pool`).
+        let timed_step = |sim: &mut Simulation| -> Result<f64, RunError> {
+            let t = Instant::now();
+            sim.step()?;
+            Ok(t.elapsed().as_secs_f64())
+        };
+        let seconds = match &pool {
+            Some(pool) => pool.install(|| timed_step(sim))?,
+            None => timed_step(sim)?,
+        };
         if timed {
             self.timed_seconds += seconds;
             self.cpu_seconds = match (self.cpu_seconds, cpu0, process_cpu_seconds()) {
