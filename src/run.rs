@@ -334,7 +334,24 @@ impl Stage {
 
 /// Runs `scene` into `out` with checkpoints (`docs/checkpoints.md`).
 pub fn run_scene_with(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Summary, RunError> {
-    // On a pool worker, so that every step's parallel passes start in place.
+    // On a pool worker, so that every step's parallel passes start in place: a bench with
+    // its own thread count on a pool of that size, everything else on the global pool.
+    if let crate::scene::Experiment::Bench(crate::experiment::BenchParams {
+        threads: Some(n),
+        ..
+    }) = scene.experiment
+    {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map_err(|e| {
+                InputError::invalid(
+                    "experiment.threads",
+                    format!("cannot start {n} threads ({e}): use fewer"),
+                )
+            })?;
+        return pool.install(|| run_scene_on_pool(scene, out, opts));
+    }
     crate::parallel::on_pool(|| run_scene_on_pool(scene, out, opts))
 }
 

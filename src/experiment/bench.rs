@@ -184,8 +184,14 @@ impl Bench {
         })
     }
 
+    /// The pool to step in: none (step in place) when the run already is on a worker of a
+    /// pool of the requested size, as `run::run_scene_with` arranges; else one of its own.
     fn pool(&mut self) -> Result<Option<Arc<rayon::ThreadPool>>, RunError> {
-        if let (Some(n), None) = (self.params.threads, &self.pool) {
+        let in_place =
+            |n: usize| rayon::current_thread_index().is_some() && rayon::current_num_threads() == n;
+        if let (Some(n), None) = (self.params.threads, &self.pool)
+            && !in_place(n)
+        {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(n)
                 .build()
