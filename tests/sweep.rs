@@ -120,6 +120,7 @@ fn shipped_sweeps_are_valid() {
     let ours = [
         "tensile-bam",
         "tensile-sc",
+        "tensile-sc-uniaxial",
         "tensile-interaction",
         "tensile-cake-types",
         "tensile-energy",
