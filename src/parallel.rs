@@ -17,6 +17,19 @@ pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     }
 }
 
+/// A pool of `n` threads, or an error naming the scene field `field` that asked for it.
+pub fn pool_of(n: usize, field: &str) -> Result<rayon::ThreadPool, crate::error::InputError> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build()
+        .map_err(|e| {
+            crate::error::InputError::invalid(
+                field,
+                format!("cannot start {n} threads ({e}): use fewer"),
+            )
+        })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -341,15 +341,7 @@ pub fn run_scene_with(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Su
         ..
     }) = scene.experiment
     {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .map_err(|e| {
-                InputError::invalid(
-                    "experiment.threads",
-                    format!("cannot start {n} threads ({e}): use fewer"),
-                )
-            })?;
+        let pool = crate::parallel::pool_of(n, "experiment.threads")?;
         return pool.install(|| run_scene_on_pool(scene, out, opts));
     }
     crate::parallel::on_pool(|| run_scene_on_pool(scene, out, opts))

@@ -192,15 +192,7 @@ impl Bench {
         if let (Some(n), None) = (self.params.threads, &self.pool)
             && !in_place(n)
         {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build()
-                .map_err(|e| {
-                    InputError::invalid(
-                        "experiment.threads",
-                        format!("cannot start {n} threads ({e}): use fewer"),
-                    )
-                })?;
+            let pool = crate::parallel::pool_of(n, "experiment.threads")?;
             self.pool = Some(Arc::new(pool));
         }
         Ok(self.pool.clone())
