@@ -8,7 +8,6 @@
 //! Each step is timed by itself and the times are summed, so the run loop's checkpoint
 //! and progress checks between steps are not counted, and a resumed run keeps its sum.
 
-use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::Vector3;
@@ -149,8 +148,6 @@ pub struct Bench {
     /// belongs to the resumed process).
     #[serde(skip)]
     fresh: bool,
-    #[serde(skip)]
-    pool: Option<Arc<rayon::ThreadPool>>,
 }
 
 impl Bench {
@@ -180,28 +177,7 @@ impl Bench {
             rss_after_build: None,
             peak_reset: false,
             fresh: true,
-            pool: None,
         })
-    }
-
-    /// The pool to step in: none (step in place) when the run already is on a worker of a
-    /// pool of the requested size, as `run::run_scene_with` arranges; else one of its own.
-    fn pool(&mut self) -> Result<Option<Arc<rayon::ThreadPool>>, RunError> {
-        let in_place =
-            |n: usize| rayon::current_thread_index().is_some() && rayon::current_num_threads() == n;
-        if let (Some(n), None) = (self.params.threads, &self.pool)
-            && !in_place(n)
-        {
-            let pool = crate::parallel::pool_of(n, "experiment.threads")?;
-            self.pool = Some(Arc::new(pool));
-        }
-        Ok(self.pool.clone())
-    }
-
-    fn threads(&self) -> usize {
-        self.pool
-            .as_ref()
-            .map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
     }
 }
 
@@ -238,19 +214,10 @@ impl Driver for Bench {
         if self.done == p.warmup_steps {
             self.rebuilds_before = sim.rebuilds;
         }
-        let pool = self.pool()?;
         let cpu0 = if timed { process_cpu_seconds() } else { None };
-        // Timed on the worker that runs the step: the hand-over into the bench's own pool
-        // is not part of a step (a run's steps all run on one worker, `parallel::on_pool`).
-        let timed_step = |sim: &mut Simulation| -> Result<f64, RunError> {
-            let t = Instant::now();
-            sim.step()?;
-            Ok(t.elapsed().as_secs_f64())
-        };
-        let seconds = match &pool {
-            Some(pool) => pool.install(|| timed_step(sim))?,
-            None => timed_step(sim)?,
-        };
+        let t = Instant::now();
+        sim.step()?;
+        let seconds = t.elapsed().as_secs_f64();
         if timed {
             self.timed_seconds += seconds;
             self.cpu_seconds = match (self.cpu_seconds, cpu0, process_cpu_seconds()) {
@@ -291,7 +258,9 @@ impl Driver for Bench {
         s.set("timed_steps", p.steps);
         s.set("timed_seconds", t);
         s.set("warmup_steps", p.warmup_steps);
-        s.set("threads", self.threads() as u64);
+        // The pool the steps ran on: `run::run_scene_with` runs a bench with `threads` set
+        // on a pool of that size, any other on the global pool.
+        s.set("threads", rayon::current_num_threads() as u64);
         s.set("neighbour_rebuilds", sim.rebuilds - self.rebuilds_before);
         s.set("mean_contacts", self.contact_steps as f64 / steps);
         s.set(
