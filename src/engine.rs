@@ -11,7 +11,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::contact::pointers::{self, GrainKinematics};
+use crate::contact::pointers::{self, GrainRotation};
 use crate::contacts::{Layout, PairList, WallList};
 use crate::effects::{Damping, DampingStart, Effects};
 use crate::error::{InputError, RunError};
@@ -232,10 +232,10 @@ pub struct Simulation {
     pub torque: Vec<V3>,
     force_new: Vec<V3>,
     torque_new: Vec<V3>,
-    /// Per-grain kinematics of the current step for the kernels (scratch, rebuilt by
+    /// Per-grain rotation of the current step for the kernels (scratch, rebuilt by
     /// every evaluation, so not part of a checkpoint).
     #[serde(skip)]
-    kin: Vec<GrainKinematics>,
+    rot: Vec<GrainRotation>,
     /// Grains whose velocity is prescribed (they ignore forces and do not rotate).
     kinematic: Vec<bool>,
     /// Indices of the prescribed grains (sorted).
@@ -341,7 +341,7 @@ impl Simulation {
             torque: vec![V3::zeros(); n],
             force_new: vec![V3::zeros(); n],
             torque_new: vec![V3::zeros(); n],
-            kin: Vec::new(),
+            rot: Vec::new(),
             kinematic: vec![false; n],
             kinematic_list: Vec::new(),
             walls: Vec::new(),
@@ -576,15 +576,8 @@ impl Simulation {
         let planes = self.glue_planes();
         let views = self.wall_views();
         if mode == Pass::Frozen {
-            let pos = &self.pos;
-            let gc = grain_chunk(pos.len());
-            self.kin
-                .resize(pos.len(), GrainKinematics::at_rest(V3::zeros()));
-            self.kin.par_chunks_mut(gc).enumerate().for_each(|(c, ks)| {
-                for (o, k) in ks.iter_mut().enumerate() {
-                    *k = GrainKinematics::at_rest(pos[c * gc + o]);
-                }
-            });
+            self.rot.clear();
+            self.rot.resize(self.pos.len(), GrainRotation::NONE);
         }
         let base_force = if self.effects.gravity {
             V3::new(0.0, -GRAVITY_CM_S2 * m.mass, 0.0)
@@ -592,7 +585,8 @@ impl Simulation {
             V3::zeros()
         };
         let ctx = Ctx {
-            kin: &self.kin,
+            pos: &self.pos,
+            rot: &self.rot,
             base_force,
             dt: self.dt,
             radius: m.radius,
@@ -771,20 +765,19 @@ impl Simulation {
         let kin = &self.kinematic[..];
         // Predictor (md-model §5.1 step 1), fused with the largest squared displacement
         // since the last rebuild (+∞ for a non-finite position) and with the per-grain
-        // kinematics record the kernels read (one parallel pass).
+        // rotation record the kernels read (one parallel pass).
         let ref_pos = &self.ref_pos;
         let (omega, torque) = (&self.omega, &self.torque);
         let inv_inertia = 1.0 / self.material.moment_of_inertia;
         let with_rot = self.layout.pointers;
-        self.kin
-            .resize(self.pos.len(), GrainKinematics::at_rest(V3::zeros()));
+        self.rot.resize(self.pos.len(), GrainRotation::NONE);
         let gc = grain_chunk(self.pos.len());
         let parts: Vec<f64> = self
             .pos
             .par_chunks_mut(gc)
             .zip(self.vel.par_chunks(gc))
             .zip(self.force.par_chunks(gc))
-            .zip(self.kin.par_chunks_mut(gc))
+            .zip(self.rot.par_chunks_mut(gc))
             .enumerate()
             .map(|(c, (((x, v), f), ks))| {
                 let mut m = 0.0f64;
@@ -805,10 +798,9 @@ impl Simulation {
                         torque[g] * inv_inertia
                     };
                     let k = &mut ks[o];
-                    k.pos = x[o];
                     k.theta = pointers::rotation_vector(&omega[g], &w_dot, dt);
                     if with_rot {
-                        k.rot = pointers::step_rotation_from(&k.theta, &(dt * omega[g]));
+                        k.spin = dt * omega[g];
                     }
                 }
                 m

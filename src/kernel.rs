@@ -9,9 +9,9 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
-use crate::contact::pointers::GrainKinematics;
+use crate::contact::pointers::GrainRotation;
 use crate::contact::{jkr, pointers, rolling, sliding, twisting};
 use crate::effects::{Effects, Glue, GlueReference, Spring};
 use crate::ledger::Tally;
@@ -62,8 +62,10 @@ fn d3<V: KernelVisitor, const R: u8, const S: u8, const T: u8>(fx: &Effects, v: 
 
 /// Read-only inputs shared by all contacts of a step.
 pub struct Ctx<'a> {
-    /// Per-grain position, rotation vector and pointer rotation of the step.
-    pub kin: &'a [GrainKinematics],
+    /// Grain positions of the evaluation [cm] (after the predictor in a step).
+    pub pos: &'a [V3],
+    /// Per-grain rotation of the step (θ and Δt ω; all [`GrainRotation::NONE`] when frozen).
+    pub rot: &'a [GrainRotation],
     /// Body force on every grain (gravity or zero) [dyn].
     pub base_force: V3,
     pub dt: f64,
@@ -228,6 +230,23 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     // changes: the same additions in the same order as summing the slots afterwards.
     let mut cur = g0;
     let (mut sum_f, mut sum_t) = (c.base_force, V3::zeros());
+    // Grain i's rotation and its step matrix, built once per grain (not per pair).
+    let rotation_of = |g: usize| {
+        let r = c.rot[g];
+        (
+            r,
+            if ptrs {
+                r.matrix()
+            } else {
+                Matrix3::identity()
+            },
+        )
+    };
+    let (mut rot_i, mut m_i) = if n > 0 {
+        rotation_of(g0)
+    } else {
+        (GrainRotation::NONE, Matrix3::identity())
+    };
     for k in 0..n {
         let [i, j] = ch.ij[k];
         let (i, j) = (i as usize, j as usize);
@@ -235,9 +254,9 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
             ch.grain_force[cur - g0] = sum_f;
             ch.grain_torque[cur - g0] = sum_t;
             (cur, sum_f, sum_t) = (i, c.base_force, V3::zeros());
+            (rot_i, m_i) = rotation_of(i);
         }
-        let (gi, gj) = (&c.kin[i], &c.kin[j]);
-        let (xi, xj) = (gi.pos, gj.pos);
+        let (xi, xj) = (c.pos[i], c.pos[j]);
         let dv = xi - xj;
         let d2 = dv.norm_squared();
         let mut created = false;
@@ -335,8 +354,8 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         if ptrs {
             let [mut n1, mut n2] = ch.ptr[k];
             if !created {
-                n1 = pointers::apply(&gi.rot, &n1);
-                n2 = pointers::apply(&gj.rot, &n2);
+                n1 = pointers::apply(&m_i, &n1);
+                n2 = pointers::apply(&c.rot[j].matrix(), &n2);
             }
             // Inelastic limits, sliding first, then rolling on the corrected pointers
             // (md-model §3.5); each dissipates k ξ_crit × slip, the work of the yield
@@ -386,7 +405,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         if T > 0 {
             let mut phi = ch.twist[k];
             if !created {
-                phi = twisting::advance_by(phi, &gi.theta, &gj.theta, &n);
+                phi = twisting::advance_by(phi, &rot_i.theta, &c.rot[j].theta, &n);
             }
             if T == 2 {
                 if L {
@@ -462,8 +481,8 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     for k in 0..ch.pw.len() {
         let [p, w] = ch.pw[k];
         let wall = &walls[w as usize];
-        let g = &c.kin[p as usize];
-        let x = g.pos;
+        let g = &c.rot[p as usize];
+        let x = c.pos[p as usize];
         let nw = wall.normal;
         let dist = (x - wall.position).dot(&nw);
         let delta = c.radius - dist;
@@ -560,7 +579,7 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         if ptrs {
             let mut n1 = ch.ptr[k];
             if !created {
-                n1 = pointers::apply(&g.rot, &n1);
+                n1 = pointers::apply(&g.matrix(), &n1);
             }
             let k_r = wall.rolling * c.k_roll_wall;
             let k_s = wall.sliding * c.k_slide_wall;

@@ -52,29 +52,33 @@ pub fn rotation_vector(omega: &Vector3<f64>, omega_dot: &Vector3<f64>, dt: f64) 
     dt * (omega + 0.5 * dt * omega_dot)
 }
 
-/// What the contact kernels read of a grain in a step, packed in one record of two
-/// cache lines so that a contact's far grain costs two line fetches, not five
-/// (position, rotation, ω and τ in separate arrays).
-#[derive(Debug, Clone, Copy)]
-#[repr(C, align(64))]
-pub struct GrainKinematics {
-    /// Position after the predictor [cm].
-    pub pos: Vector3<f64>,
+/// The rotation of a grain in a step, as the contact kernels read it: θ and u = Δt ω
+/// (48 B). The 3×3 step rotation is rebuilt from them where it is applied
+/// ([`GrainRotation::matrix`]), the same function of the same numbers and so the same
+/// bits as storing it. Positions are read from the grains' position array: the record
+/// once held position, θ and the matrix in 128 B, which at 200,000 grains no longer fit
+/// the caches (issue 8, `docs/performance.md`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+pub struct GrainRotation {
     /// Rotation vector of the step θ = Δt ω + ½Δt² ω̇ [rad] (zero for a frozen evaluation
     /// and for prescribed grains' ω̇).
     pub theta: Vector3<f64>,
-    /// The step rotation of the pointers ([`step_rotation`]; identity when no pointers).
-    pub rot: Matrix3<f64>,
+    /// u = Δt ω [rad], the second input of [`step_rotation_from`].
+    pub spin: Vector3<f64>,
 }
 
-impl GrainKinematics {
-    /// A grain at `pos` that does not move in the step (θ = 0, identity rotation).
-    pub fn at_rest(pos: Vector3<f64>) -> Self {
-        Self {
-            pos,
-            theta: Vector3::zeros(),
-            rot: Matrix3::identity(),
-        }
+impl GrainRotation {
+    /// No rotation in the step (θ = u = 0: the identity, exactly).
+    pub const NONE: Self = Self {
+        theta: Vector3::new(0.0, 0.0, 0.0),
+        spin: Vector3::new(0.0, 0.0, 0.0),
+    };
+
+    /// The step rotation of the grain's contact pointers ([`step_rotation_from`]).
+    #[inline]
+    pub fn matrix(&self) -> Matrix3<f64> {
+        step_rotation_from(&self.theta, &self.spin)
     }
 }
 
