@@ -454,9 +454,7 @@ pub fn run_sweep_with(
         in_flight_max.fetch_max(now, Ordering::SeqCst);
         let dir = out.join(&r.dir);
         // Each run single-threaded: the engine's sums do not depend on the thread count.
-        let result = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
+        let result = crate::parallel::pool_of(1, "sweep.threads")
             .map_err(|e| e.to_string())
             .and_then(|p| {
                 p.install(
