@@ -297,3 +297,63 @@ fn early_stop_waits_for_stop_after_um() {
     );
     assert!(waited >= 1.7, "stop_after_um = 1.2: stopped at {waited} µm");
 }
+
+/// [P] §4.2 attaches lattices "without compacting"; a deep push does compact them
+/// (docs/experiments.md, "How the push sets the lattice strength"): in a dense lattice
+/// (n_c ≈ 8) a push of 0.001 r per wall breaks no bond, a push of 0.1 r per wall breaks
+/// a large share of them before the contact reset.
+#[test]
+fn a_deep_push_breaks_bonds_of_a_dense_lattice() {
+    let scene = |push: f64, name: &str| {
+        format!(
+            r#"
+[scene]
+name = "{name}"
+seed = 1
+[effects.glue]
+kappa_max = 2.0
+[sample]
+method = "lattice"
+size_um = [8.0, 8.0, 8.0]
+target_phi = 0.55
+largest_fragment = true
+[experiment]
+kind = "tensile"
+pull_speed_cm_s = 10.0
+pull_distance_um = 0.005
+window_steps = 10
+push = {{ distance_radii = {push}, speed_cm_s = 1.0 }}
+"#
+        )
+    };
+    let lost = |s: &Summary| {
+        1.0 - s.get_f64("coordination_number_before_reset").unwrap()
+            / s.get_f64("coordination_number").unwrap()
+    };
+    let touch = run(&scene(0.001, "push-touch"), "push-touch");
+    let deep = run(&scene(0.1, "push-deep"), "push-deep");
+    let nc = touch.get_f64("coordination_number").unwrap();
+    eprintln!(
+        "n_c {nc}: bonds lost in the push {:.4} (0.001 r), {:.4} (0.1 r)",
+        lost(&touch),
+        lost(&deep)
+    );
+    assert!(
+        nc > 6.5,
+        "a dense lattice (surface grains included): n_c = {nc}"
+    );
+    assert!(
+        touch.get_f64("wall_contacts_after_push").unwrap() > 0.0,
+        "0.001 r reaches the plates: {touch:?}"
+    );
+    assert!(
+        lost(&touch).abs() < 0.005,
+        "0.001 r breaks no bond: n_c lost {:.3}",
+        lost(&touch)
+    );
+    assert!(
+        lost(&deep) > 0.1,
+        "0.1 r compacts the lattice: n_c lost only {:.3}",
+        lost(&deep)
+    );
+}

@@ -46,6 +46,10 @@ pub(crate) struct PlateStart {
     pub push_steps: u64,
     /// Wall contacts at the end of the push, before the reset.
     pub wall_contacts_push: u64,
+    /// n_c at the end of the push, before the contact reset (md-model §7.1): the
+    /// difference to n_c after it counts the bonds the reset cut (stretched past 2r).
+    #[serde(default)]
+    pub nc_before_reset: f64,
     /// Ledger counts of made and broken contacts at the start of the main phase.
     pub made0: u64,
     pub broken0: u64,
@@ -171,6 +175,7 @@ impl<S: PlateSpec> PlateRun<S> {
         push_steps: u64,
     ) -> Result<Phase<S::Main>, RunError> {
         let wall_contacts_push = sim.wall_contacts() as u64;
+        let nc_before_reset = sim.coordination_number();
         sim.reset_contacts()?;
         sim.walls[BOTTOM].glue = true;
         sim.walls[TOP].glue = true;
@@ -179,6 +184,7 @@ impl<S: PlateSpec> PlateRun<S> {
             fit,
             push_steps,
             wall_contacts_push,
+            nc_before_reset,
             made0: sim.ledger.contacts_made,
             broken0: sim.ledger.contacts_broken,
         };

@@ -366,6 +366,7 @@ impl PlateSpec for TensileSpec {
         if let Some(st) = st {
             record_strength(s, "tensile", "pull", &st, st.at);
         }
+        s.set("coordination_number_before_reset", at.nc_before_reset);
         s.set("coordination_number_after_push", pull.nc_push);
         s.set("gap_at_pull_start_um", um(top0 - bottom0));
         s.set("wall_contacts_after_push", at.wall_contacts_push);
