@@ -20,7 +20,10 @@ use crate::ledger::{Ledger, Tally};
 use crate::material::Material;
 use crate::neighbors::HashGrid;
 use crate::sample::Sample;
+use crate::team::{self, Claims, Shared, SpinBarrier};
 use crate::walls::Wall;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 type V3 = Vector3<f64>;
 
@@ -121,6 +124,159 @@ fn split_at_bounds<'v, T>(mut v: &'v mut [T], bounds: &[usize]) -> Vec<&'v mut [
     out
 }
 
+/// The kernels' read-only inputs for the positions `pos` and rotations `rot`.
+fn step_ctx<'c>(
+    m: &'c Material,
+    fx: &Effects,
+    dt: f64,
+    pos: &'c [V3],
+    rot: &'c [GrainRotation],
+    planes: &'c [(V3, V3)],
+) -> Ctx<'c> {
+    Ctx {
+        pos,
+        rot,
+        base_force: if fx.gravity {
+            V3::new(0.0, -GRAVITY_CM_S2 * m.mass, 0.0)
+        } else {
+            V3::zeros()
+        },
+        dt,
+        radius: m.radius,
+        pair: m.pair,
+        wall: m.wall,
+        normal_modifier: m.normal_modifier,
+        k_roll: m.k_roll,
+        k_slide: m.k_slide,
+        k_twist: m.k_twist,
+        k_roll_wall: m.k_roll_wall,
+        k_slide_wall: m.k_slide_wall,
+        k_twist_wall: m.k_twist_wall,
+        xi_roll: m.xi_roll_crit,
+        xi_slide: m.xi_slide_crit,
+        xi_slide_wall: m.xi_slide_crit_wall,
+        phi_twist: m.phi_twist_crit,
+        damp_visco: if fx.damping == Damping::Viscoelastic {
+            m.visco_constant
+        } else {
+            0.0
+        },
+        damp_constant: if fx.damping == Damping::Constant {
+            m.constant_damping
+        } else {
+            0.0
+        },
+        damp_start_zero: fx.damping_start == DampingStart::Zero,
+        glue: fx.glue,
+        glue_planes: planes,
+    }
+}
+
+/// What the predictor reads (md-model §5.1 step 1).
+struct Predictor<'a> {
+    vel: &'a [V3],
+    omega: &'a [V3],
+    force: &'a [V3],
+    torque: &'a [V3],
+    kin: &'a [bool],
+    ref_pos: &'a [V3],
+    dt: f64,
+    inv_m: f64,
+    inv_inertia: f64,
+    with_rot: bool,
+}
+
+impl Predictor<'_> {
+    /// Advances the grains `first..first + x.len()` and writes their rotation record;
+    /// returns their largest squared displacement since the last rebuild (+∞ for a
+    /// non-finite position).
+    fn grains(&self, first: usize, x: &mut [V3], ks: &mut [GrainRotation]) -> f64 {
+        let dt = self.dt;
+        let mut m = 0.0f64;
+        for (o, (x, k)) in x.iter_mut().zip(ks.iter_mut()).enumerate() {
+            let g = first + o;
+            let acc = if self.kin[g] {
+                V3::zeros()
+            } else {
+                self.force[g] * self.inv_m
+            };
+            *x += dt * self.vel[g] + 0.5 * dt * dt * acc;
+            let d = (*x - self.ref_pos[g]).norm_squared();
+            m = if d.is_finite() {
+                m.max(d)
+            } else {
+                f64::INFINITY
+            };
+            // Prescribed grains do not accelerate: their ω̇ is zero.
+            let w_dot = if self.kin[g] {
+                V3::zeros()
+            } else {
+                self.torque[g] * self.inv_inertia
+            };
+            k.theta = pointers::rotation_vector(&self.omega[g], &w_dot, dt);
+            if self.with_rot {
+                k.spin = dt * self.omega[g];
+            }
+        }
+        m
+    }
+}
+
+/// What the gather reads: the j sides of the pairs and the wall contacts' results.
+struct Gather<'a> {
+    by_j: &'a [u32],
+    by_j_first: &'a [u32],
+    pair_force: &'a [V3],
+    pair_torque_j: &'a [V3],
+    wall_first: &'a [u32],
+    wall_force: &'a [V3],
+    wall_torque: &'a [V3],
+    torques: bool,
+    /// Apply the corrector (inside a step), with the previous forces `f0`, `t0`.
+    correct: bool,
+    f0: &'a [V3],
+    t0: &'a [V3],
+    kin: &'a [bool],
+    dt: f64,
+    inv_m: f64,
+    inv_i: f64,
+}
+
+impl Gather<'_> {
+    /// Completes the sums of the grains `first..first + fs.len()` in a fixed order (their
+    /// own i sides, already in `fs`/`ts`, then their j sides, then their walls) and, with
+    /// `correct`, applies the velocity-Verlet corrector to each (md-model §5.1 step 5).
+    fn grains(&self, first: usize, fs: &mut [V3], ts: &mut [V3], vs: &mut [V3], ws: &mut [V3]) {
+        let dt = self.dt;
+        for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
+            let g = first + o;
+            let mut fa = *f;
+            let mut ta = *t;
+            for &k in &self.by_j[self.by_j_first[g] as usize..self.by_j_first[g + 1] as usize] {
+                fa -= self.pair_force[k as usize];
+                if self.torques {
+                    ta += self.pair_torque_j[k as usize];
+                }
+            }
+            let walls = self.wall_first[g] as usize..self.wall_first[g + 1] as usize;
+            for fw in &self.wall_force[walls.clone()] {
+                fa += fw;
+            }
+            if self.torques {
+                for tw in &self.wall_torque[walls] {
+                    ta += tw;
+                }
+            }
+            *f = fa;
+            *t = ta;
+            if self.correct && !self.kin[g] {
+                vs[o] += 0.5 * dt * (self.f0[g] + fa) * self.inv_m;
+                ws[o] += 0.5 * dt * (self.t0[g] + ta) * self.inv_i;
+            }
+        }
+    }
+}
+
 struct PairPass<'a, 'b> {
     ctx: &'a Ctx<'b>,
     pairs: &'a mut PairList,
@@ -200,6 +356,303 @@ impl KernelVisitor for WallPass<'_, '_> {
             record: &mut l.record,
         };
         kernel::wall_chunk::<R, S, T, D, L>(self.ctx, self.walls, chunk)
+    }
+}
+
+/// How far the team got with a step ([`TeamPass`]). Made and moved once per step, so
+/// the size of the `Evaluated` variant costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
+enum TeamStep {
+    /// No team: one thread, another team running, or a wall moved half the skin.
+    NotRun,
+    /// The predictor ran, and a rebuild is due or a position is not finite: the largest
+    /// squared displacement since the last rebuild.
+    Predicted(f64),
+    /// The whole evaluation ran and the grains are gathered and corrected: the pairs'
+    /// tally and the wall pass's result (the gather is skipped if a grain got behind a
+    /// wall, as in [`Simulation::evaluate`]).
+    Evaluated(Tally, Option<Result<Tally, (u32, u32)>>),
+}
+
+/// A step's predictor, pair and wall kernels, gather and corrector as one team
+/// ([`crate::team`]): the same chunks with the same arithmetic as the rayon passes
+/// ([`Simulation::predict`], [`PairPass`], [`WallPass`], [`Simulation::gather`]), in three
+/// phases separated by barriers.
+///
+/// Why the shared slices are sound. Every array the team writes is reached through a
+/// [`Shared`] made from a field borrowed `&mut` for the whole team, and nothing else
+/// touches these fields meanwhile. Within a phase:
+/// - A (predictor) writes `pos`, `rot` and the `d2` slots of the grain chunks it claims
+///   (each claimed once, chunk ranges disjoint) and reads `vel`, `omega` whole (written
+///   only in C);
+/// - B (kernels) reads `pos` and `rot` whole (written only in A) and writes the pair
+///   arrays and `force_new`/`torque_new` of the pair chunks it claims (pair ranges and
+///   grain ranges of distinct chunks are disjoint), one tally slot per chunk, and — on
+///   member 0 alone — the wall list;
+/// - C (gather) reads the pairs' `force`/`torque_j` and the wall list's `force`/`torque`
+///   whole (written only in B) and writes `force_new`, `torque_new`, `vel`, `omega` of the
+///   grain chunks it claims.
+///
+/// Every slice of a phase is dropped before the barrier that ends it, and the barrier
+/// orders all writes of a phase before all reads of the next. So no `&mut` slice ever
+/// overlaps another live slice. `tests/engine.rs` checks that 1 and 2 threads give the
+/// same bits, and the golden test checks the bits themselves.
+struct TeamPass<'s> {
+    sim: &'s mut Simulation,
+}
+
+impl KernelVisitor for TeamPass<'_> {
+    type Out = TeamStep;
+    fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(
+        self,
+    ) -> TeamStep {
+        let threads = rayon::current_num_threads();
+        let sim = self.sim;
+        let n = sim.pos.len();
+        if threads < 2 || n == 0 {
+            return TeamStep::NotRun;
+        }
+        let planes = sim.glue_planes();
+        let views = sim.wall_views();
+        let limit = sim.rebuild_threshold();
+        let has_walls = !sim.walls.is_empty();
+        let gc = grain_chunk(n);
+        let grain_chunks = n.div_ceil(gc);
+        let grain_range = |c: usize| c * gc..((c + 1) * gc).min(n);
+        let p = &mut sim.pairs;
+        let grains = p.chunk_grains(pair_chunk(p.len())).to_vec();
+        let bounds: Vec<usize> = grains.iter().map(|&g| p.first[g] as usize).collect();
+        let pair_chunks = grains.len().saturating_sub(1);
+        let mut d2 = vec![0.0f64; grain_chunks];
+        let mut tallies = vec![Tally::default(); pair_chunks];
+        let wall_out: Mutex<Option<Result<Tally, (u32, u32)>>> = Mutex::new(None);
+        let wall_failed = AtomicBool::new(false);
+        let ran = {
+            let Simulation {
+                material,
+                effects,
+                dt,
+                pos,
+                vel,
+                omega,
+                force,
+                torque,
+                force_new,
+                torque_new,
+                rot,
+                kinematic,
+                pairs,
+                wall_list,
+                ref_pos,
+                layout,
+                ..
+            } = sim;
+            let (dt, torques, with_rot) = (*dt, layout.torques, layout.pointers);
+            let (inv_m, inv_i) = (1.0 / material.mass, 1.0 / material.moment_of_inertia);
+            let (force, torque, kin, ref_pos): (&[V3], &[V3], &[bool], &[V3]) =
+                (force, torque, kinematic, ref_pos);
+            let (pos, rot) = (Shared::new(pos), Shared::new(rot));
+            let (vel, omega) = (Shared::new(vel), Shared::new(omega));
+            let (force_new, torque_new) = (Shared::new(force_new), Shared::new(torque_new));
+            let PairList {
+                ij,
+                active,
+                ptr,
+                twist,
+                stored,
+                damp_force,
+                kappa,
+                force: pair_force,
+                torque_j,
+                by_j,
+                by_j_first,
+                ..
+            } = pairs;
+            let (ij, by_j, by_j_first): (&[[u32; 2]], &[u32], &[u32]) = (ij, by_j, by_j_first);
+            let (p_active, p_ptr, p_twist) =
+                (Shared::new(active), Shared::new(ptr), Shared::new(twist));
+            let (p_stored, p_damp, p_kappa) = (
+                Shared::new(stored),
+                Shared::new(damp_force),
+                Shared::new(kappa),
+            );
+            let (p_force, p_torque_j) = (Shared::new(pair_force), Shared::new(torque_j));
+            let WallList {
+                pw,
+                first: wall_first,
+                active: w_active,
+                ptr: w_ptr,
+                anchor,
+                twist: w_twist,
+                stored: w_stored,
+                damp_force: w_damp,
+                scale,
+                force: w_force,
+                torque: w_torque,
+                record,
+                ..
+            } = wall_list;
+            let (pw, wall_first): (&[[u32; 2]], &[u32]) = (pw, wall_first);
+            let (w_active, w_ptr, w_anchor) = (
+                Shared::new(w_active),
+                Shared::new(w_ptr),
+                Shared::new(anchor),
+            );
+            let (w_twist, w_stored, w_damp) = (
+                Shared::new(w_twist),
+                Shared::new(w_stored),
+                Shared::new(w_damp),
+            );
+            let (w_scale, w_force, w_torque, w_record) = (
+                Shared::new(scale),
+                Shared::new(w_force),
+                Shared::new(w_torque),
+                Shared::new(record),
+            );
+            let d2_slots = Shared::new(&mut d2);
+            let tally_slots = Shared::new(&mut tallies);
+            let claims_a = Claims::new(grain_chunks, threads);
+            let claims_b = Claims::new(pair_chunks, threads);
+            let claims_c = Claims::new(grain_chunks, threads);
+            let barrier = SpinBarrier::new(threads);
+            team::run(|t, _| {
+                // Phase A: the predictor.
+                {
+                    let src = Predictor {
+                        // SAFETY: `vel` and `omega` are written only in phase C.
+                        vel: unsafe { vel.all() },
+                        omega: unsafe { omega.all() },
+                        force,
+                        torque,
+                        kin,
+                        ref_pos,
+                        dt,
+                        inv_m,
+                        inv_inertia: inv_i,
+                        with_rot,
+                    };
+                    while let Some(c) = claims_a.claim(t) {
+                        let r = grain_range(c);
+                        // SAFETY: chunk c is this member's alone in this phase.
+                        let (x, k) = unsafe { (pos.part_mut(r.clone()), rot.part_mut(r.clone())) };
+                        let m = src.grains(r.start, x, k);
+                        // SAFETY: as above (slot c).
+                        let slot = unsafe { d2_slots.part_mut(c..c + 1) };
+                        slot[0] = m;
+                    }
+                }
+                barrier.wait();
+                // Every member reads the same slots and so takes the same decision.
+                // SAFETY: no member writes the slots after phase A.
+                let big = unsafe { d2_slots.all() }
+                    .iter()
+                    .copied()
+                    .fold(0.0, f64::max);
+                if big >= limit || big.is_nan() {
+                    return;
+                }
+                // Phase B: the pair kernel, and the wall kernel on member 0.
+                {
+                    // SAFETY: `pos` and `rot` are written only in phase A.
+                    let (all_pos, all_rot) = unsafe { (pos.all(), rot.all()) };
+                    let ctx = step_ctx(material, effects, dt, all_pos, all_rot, &planes);
+                    if t == 0 && has_walls {
+                        // SAFETY: the wall list is member 0's alone in this phase.
+                        let chunk = unsafe {
+                            WallChunk {
+                                pw,
+                                active: w_active.part_mut(0..w_active.len()),
+                                ptr: w_ptr.part_mut(0..w_ptr.len()),
+                                anchor: w_anchor.part_mut(0..w_anchor.len()),
+                                twist: w_twist.part_mut(0..w_twist.len()),
+                                stored: w_stored.part_mut(0..w_stored.len()),
+                                damp_force: w_damp.part_mut(0..w_damp.len()),
+                                scale: w_scale.part_mut(0..w_scale.len()),
+                                force: w_force.part_mut(0..w_force.len()),
+                                torque: w_torque.part_mut(0..w_torque.len()),
+                                record: w_record.part_mut(0..w_record.len()),
+                            }
+                        };
+                        let out = kernel::wall_chunk::<R, S, T, D, L>(&ctx, &views, chunk);
+                        wall_failed.store(out.is_err(), Ordering::Relaxed);
+                        *wall_out.lock().expect("wall result") = Some(out);
+                    }
+                    while let Some(c) = claims_b.claim(t) {
+                        let (pr, gr) = (bounds[c]..bounds[c + 1], grains[c]..grains[c + 1]);
+                        // SAFETY: chunk c's pairs and grains are this member's alone in
+                        // this phase.
+                        let chunk = unsafe {
+                            PairChunk {
+                                first_grain: grains[c],
+                                grain_force: force_new.part_mut(gr.clone()),
+                                grain_torque: torque_new.part_mut(gr),
+                                ij: &ij[pr.clone()],
+                                active: p_active.part_mut(pr.clone()),
+                                ptr: p_ptr.part_mut(pr.clone()),
+                                twist: p_twist.part_mut(pr.clone()),
+                                stored: p_stored.part_mut(pr.clone()),
+                                damp_force: p_damp.part_mut(pr.clone()),
+                                kappa: p_kappa.part_mut(pr.clone()),
+                                force: p_force.part_mut(pr.clone()),
+                                torque_j: p_torque_j.part_mut(pr),
+                            }
+                        };
+                        let tally = kernel::pair_chunk_dispatch::<R, S, T, D, L>(&ctx, chunk);
+                        // SAFETY: slot c is this member's alone.
+                        let slot = unsafe { tally_slots.part_mut(c..c + 1) };
+                        slot[0] = tally;
+                    }
+                }
+                barrier.wait();
+                if wall_failed.load(Ordering::Relaxed) {
+                    return;
+                }
+                // Phase C: the gather with the corrector.
+                // SAFETY: the pair and wall results are written only in phase B.
+                let src = unsafe {
+                    Gather {
+                        by_j,
+                        by_j_first,
+                        pair_force: p_force.all(),
+                        pair_torque_j: p_torque_j.all(),
+                        wall_first,
+                        wall_force: w_force.all(),
+                        wall_torque: w_torque.all(),
+                        torques,
+                        correct: true,
+                        f0: force,
+                        t0: torque,
+                        kin,
+                        dt,
+                        inv_m,
+                        inv_i,
+                    }
+                };
+                while let Some(c) = claims_c.claim(t) {
+                    let r = grain_range(c);
+                    // SAFETY: chunk c is this member's alone in this phase.
+                    let (fs, ts, vs, ws) = unsafe {
+                        (
+                            force_new.part_mut(r.clone()),
+                            torque_new.part_mut(r.clone()),
+                            vel.part_mut(r.clone()),
+                            omega.part_mut(r.clone()),
+                        )
+                    };
+                    src.grains(r.start, fs, ts, vs, ws);
+                }
+            })
+        };
+        if ran.is_none() {
+            return TeamStep::NotRun;
+        }
+        let big = d2.iter().copied().fold(0.0, f64::max);
+        if big >= limit || big.is_nan() {
+            return TeamStep::Predicted(big);
+        }
+        let mut tally = Tally::default();
+        tallies.iter().for_each(|p| tally.add(p));
+        TeamStep::Evaluated(tally, wall_out.into_inner().expect("wall result"))
     }
 }
 
@@ -579,45 +1032,8 @@ impl Simulation {
             self.rot.clear();
             self.rot.resize(self.pos.len(), GrainRotation::NONE);
         }
-        let base_force = if self.effects.gravity {
-            V3::new(0.0, -GRAVITY_CM_S2 * m.mass, 0.0)
-        } else {
-            V3::zeros()
-        };
-        let ctx = Ctx {
-            pos: &self.pos,
-            rot: &self.rot,
-            base_force,
-            dt: self.dt,
-            radius: m.radius,
-            pair: m.pair,
-            wall: m.wall,
-            normal_modifier: m.normal_modifier,
-            k_roll: m.k_roll,
-            k_slide: m.k_slide,
-            k_twist: m.k_twist,
-            k_roll_wall: m.k_roll_wall,
-            k_slide_wall: m.k_slide_wall,
-            k_twist_wall: m.k_twist_wall,
-            xi_roll: m.xi_roll_crit,
-            xi_slide: m.xi_slide_crit,
-            xi_slide_wall: m.xi_slide_crit_wall,
-            phi_twist: m.phi_twist_crit,
-            damp_visco: if self.effects.damping == Damping::Viscoelastic {
-                m.visco_constant
-            } else {
-                0.0
-            },
-            damp_constant: if self.effects.damping == Damping::Constant {
-                m.constant_damping
-            } else {
-                0.0
-            },
-            damp_start_zero: self.effects.damping_start == DampingStart::Zero,
-            glue: self.effects.glue,
-            glue_planes: &planes,
-        };
-        let mut tally = kernel::dispatch(
+        let ctx = step_ctx(m, &self.effects, self.dt, &self.pos, &self.rot, &planes);
+        let tally = kernel::dispatch(
             &self.effects,
             PairPass {
                 ctx: &ctx,
@@ -626,18 +1042,39 @@ impl Simulation {
                 grain_torque: &mut self.torque_new,
             },
         );
-        if !self.walls.is_empty() {
-            let wt = kernel::dispatch(&self.effects, WallPass { ctx: &ctx, walls: &views, list: &mut self.wall_list })
-                .map_err(|(p, w)| RunError::Unstable {
-                    step: self.steps,
-                    message: format!(
-                        "grain {p} is behind wall '{}' (it overtook the grain): lower the wall speed or Δt",
-                        self.walls[w as usize].name
-                    ),
-                })?;
+        let walls = (!self.walls.is_empty()).then(|| {
+            kernel::dispatch(
+                &self.effects,
+                WallPass {
+                    ctx: &ctx,
+                    walls: &views,
+                    list: &mut self.wall_list,
+                },
+            )
+        });
+        let tally = self.finish_walls(tally, walls)?;
+        self.gather(mode == Pass::Step);
+        Ok(tally)
+    }
+
+    /// Adds the wall pass's tally to the pairs' `tally` (or reports the grain that got
+    /// behind a wall) and records each wall's forces, summed in candidate order
+    /// (deterministic).
+    fn finish_walls(
+        &mut self,
+        mut tally: Tally,
+        walls: Option<Result<Tally, (u32, u32)>>,
+    ) -> Result<Tally, RunError> {
+        if let Some(wt) = walls {
+            let wt = wt.map_err(|(p, w)| RunError::Unstable {
+                step: self.steps,
+                message: format!(
+                    "grain {p} is behind wall '{}' (it overtook the grain): lower the wall speed or Δt",
+                    self.walls[w as usize].name
+                ),
+            })?;
             tally.add(&wt);
         }
-        // Wall force records, summed in candidate order (deterministic).
         for w in self.walls.iter_mut() {
             w.force = V3::zeros();
             w.force_on_grains = V3::zeros();
@@ -647,7 +1084,6 @@ impl Simulation {
             w.force += self.wall_list.record[k];
             w.force_on_grains += self.wall_list.force[k];
         }
-        self.gather(mode == Pass::Step);
         Ok(tally)
     }
 
@@ -657,13 +1093,24 @@ impl Simulation {
     /// applies the velocity-Verlet corrector (md-model §5.1 step 5) to each grain as soon
     /// as its new force is complete (one parallel pass instead of two per step).
     fn gather(&mut self, correct: bool) {
-        let p = &self.pairs;
-        let wl = &self.wall_list;
-        let torques = self.layout.torques;
-        let dt = self.dt;
-        let inv_m = 1.0 / self.material.mass;
-        let inv_i = 1.0 / self.material.moment_of_inertia;
-        let (f0, t0, kin) = (&self.force, &self.torque, &self.kinematic);
+        let (p, wl) = (&self.pairs, &self.wall_list);
+        let src = Gather {
+            by_j: &p.by_j,
+            by_j_first: &p.by_j_first,
+            pair_force: &p.force,
+            pair_torque_j: &p.torque_j,
+            wall_first: &wl.first,
+            wall_force: &wl.force,
+            wall_torque: &wl.torque,
+            torques: self.layout.torques,
+            correct,
+            f0: &self.force,
+            t0: &self.torque,
+            kin: &self.kinematic,
+            dt: self.dt,
+            inv_m: 1.0 / self.material.mass,
+            inv_i: 1.0 / self.material.moment_of_inertia,
+        };
         let gc = grain_chunk(self.force_new.len());
         self.force_new
             .par_chunks_mut(gc)
@@ -671,34 +1118,7 @@ impl Simulation {
             .zip(self.vel.par_chunks_mut(gc))
             .zip(self.omega.par_chunks_mut(gc))
             .enumerate()
-            .for_each(|(c, (((fs, ts), vs), ws))| {
-                for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
-                    let g = c * gc + o;
-                    let mut fa = *f;
-                    let mut ta = *t;
-                    for &k in &p.by_j[p.by_j_first[g] as usize..p.by_j_first[g + 1] as usize] {
-                        fa -= p.force[k as usize];
-                        if torques {
-                            ta += p.torque_j[k as usize];
-                        }
-                    }
-                    let walls = wl.first[g] as usize..wl.first[g + 1] as usize;
-                    for fw in &wl.force[walls.clone()] {
-                        fa += fw;
-                    }
-                    if torques {
-                        for tw in &wl.torque[walls] {
-                            ta += tw;
-                        }
-                    }
-                    *f = fa;
-                    *t = ta;
-                    if correct && !kin[g] {
-                        vs[o] += 0.5 * dt * (f0[g] + fa) * inv_m;
-                        ws[o] += 0.5 * dt * (t0[g] + ta) * inv_i;
-                    }
-                }
-            });
+            .for_each(|(c, (((fs, ts), vs), ws))| src.grains(c * gc, fs, ts, vs, ws));
     }
 
     /// Forces of the current state without advancing it (start of a run).
@@ -758,81 +1178,93 @@ impl Simulation {
         walls + grains
     }
 
+    /// Squared displacement since the last rebuild at which the Verlet list is rebuilt:
+    /// half the skin.
+    fn rebuild_threshold(&self) -> f64 {
+        0.25 * self.skin * self.skin
+    }
+
+    fn predictor(&self) -> Predictor<'_> {
+        Predictor {
+            vel: &self.vel,
+            omega: &self.omega,
+            force: &self.force,
+            torque: &self.torque,
+            kin: &self.kinematic,
+            ref_pos: &self.ref_pos,
+            dt: self.dt,
+            inv_m: 1.0 / self.material.mass,
+            inv_inertia: 1.0 / self.material.moment_of_inertia,
+            with_rot: self.layout.pointers,
+        }
+    }
+
+    /// Predictor (md-model §5.1 step 1), fused with the largest squared displacement
+    /// since the last rebuild and with the per-grain rotation record the kernels read
+    /// (one parallel pass). Returns that displacement (+∞ for a non-finite position).
+    fn predict(&mut self) -> f64 {
+        let gc = grain_chunk(self.pos.len());
+        let mut pos = std::mem::take(&mut self.pos);
+        let mut rot = std::mem::take(&mut self.rot);
+        let src = self.predictor();
+        let parts: Vec<f64> = pos
+            .par_chunks_mut(gc)
+            .zip(rot.par_chunks_mut(gc))
+            .enumerate()
+            .map(|(c, (x, k))| src.grains(c * gc, x, k))
+            .collect();
+        self.pos = pos;
+        self.rot = rot;
+        parts.into_iter().fold(0.0, f64::max)
+    }
+
     /// One velocity-Verlet step.
     pub fn step(&mut self) -> Result<(), RunError> {
         let dt = self.dt;
-        let inv_m = 1.0 / self.material.mass;
-        let kin = &self.kinematic[..];
-        // Predictor (md-model §5.1 step 1), fused with the largest squared displacement
-        // since the last rebuild (+∞ for a non-finite position) and with the per-grain
-        // rotation record the kernels read (one parallel pass).
-        let ref_pos = &self.ref_pos;
-        let (omega, torque) = (&self.omega, &self.torque);
-        let inv_inertia = 1.0 / self.material.moment_of_inertia;
-        let with_rot = self.layout.pointers;
-        self.rot.resize(self.pos.len(), GrainRotation::NONE);
-        let gc = grain_chunk(self.pos.len());
-        let parts: Vec<f64> = self
-            .pos
-            .par_chunks_mut(gc)
-            .zip(self.vel.par_chunks(gc))
-            .zip(self.force.par_chunks(gc))
-            .zip(self.rot.par_chunks_mut(gc))
-            .enumerate()
-            .map(|(c, (((x, v), f), ks))| {
-                let mut m = 0.0f64;
-                for o in 0..x.len() {
-                    let g = c * gc + o;
-                    let acc = if kin[g] { V3::zeros() } else { f[o] * inv_m };
-                    x[o] += dt * v[o] + 0.5 * dt * dt * acc;
-                    let d = (x[o] - ref_pos[g]).norm_squared();
-                    m = if d.is_finite() {
-                        m.max(d)
-                    } else {
-                        f64::INFINITY
-                    };
-                    // Prescribed grains do not accelerate: their ω̇ is zero.
-                    let w_dot = if kin[g] {
-                        V3::zeros()
-                    } else {
-                        torque[g] * inv_inertia
-                    };
-                    let k = &mut ks[o];
-                    k.theta = pointers::rotation_vector(&omega[g], &w_dot, dt);
-                    if with_rot {
-                        k.spin = dt * omega[g];
-                    }
-                }
-                m
-            })
-            .collect();
-        let d2 = parts.into_iter().fold(0.0, f64::max);
+        // The walls advance with the grains (they do not enter the predictor).
         for w in self.walls.iter_mut() {
             w.position += dt * w.velocity;
-        }
-        if !d2.is_finite() {
-            let k = self
-                .pos
-                .iter()
-                .position(|x| !x.iter().all(|c| c.is_finite()))
-                .unwrap_or(0);
-            return Err(RunError::Unstable {
-                step: self.steps,
-                message: format!(
-                    "grain {k} has a non-finite position: the run is unstable (reduce Δt)"
-                ),
-            });
         }
         let wall_moved = self
             .walls
             .iter()
             .zip(&self.ref_walls)
             .any(|(w, r)| (w.position - r).norm() >= 0.5 * self.skin);
-        if d2 >= 0.25 * self.skin * self.skin || wall_moved {
-            self.rebuild();
-        }
-        // Forces at the new positions; the gather pass applies the corrector.
-        let tally = self.evaluate(Pass::Step)?;
+        self.rot.resize(self.pos.len(), GrainRotation::NONE);
+        // One team for the whole step where the pool has threads to spare and no rebuild
+        // is due; the rayon passes otherwise. Same bits either way.
+        let team = if wall_moved {
+            TeamStep::NotRun
+        } else {
+            kernel::dispatch(&self.effects.clone(), TeamPass { sim: self })
+        };
+        let tally = match team {
+            TeamStep::Evaluated(tally, walls) => self.finish_walls(tally, walls)?,
+            other => {
+                let d2 = match other {
+                    TeamStep::Predicted(d2) => d2,
+                    _ => self.predict(),
+                };
+                if !d2.is_finite() {
+                    let k = self
+                        .pos
+                        .iter()
+                        .position(|x| !x.iter().all(|c| c.is_finite()))
+                        .unwrap_or(0);
+                    return Err(RunError::Unstable {
+                        step: self.steps,
+                        message: format!(
+                            "grain {k} has a non-finite position: the run is unstable (reduce Δt)"
+                        ),
+                    });
+                }
+                if d2 >= self.rebuild_threshold() || wall_moved {
+                    self.rebuild();
+                }
+                // Forces at the new positions; the gather pass applies the corrector.
+                self.evaluate(Pass::Step)?
+            }
+        };
         if let Some(f) = self.velocity_damping {
             let before = if self.effects.ledger {
                 self.kinetic_energy()

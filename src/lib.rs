@@ -13,6 +13,7 @@ pub mod ledger;
 pub mod material;
 pub mod neighbors;
 pub mod sample;
+pub mod team;
 pub mod walls;
 
 pub mod experiment;

@@ -192,7 +192,15 @@ series_every = 50
     let scene = Scene::parse(text, Path::new("inline")).unwrap();
     let dir = std::env::temp_dir().join(format!("dustcal-det-{}", std::process::id()));
     let one = run_with_threads(1, &scene, &dir.join("one"));
+    let teams = dustcal::team::runs();
     let two = run_with_threads(2, &scene, &dir.join("two"));
+    // On two threads most steps run as one team (the rest, after a rebuild, as rayon
+    // passes): the comparison covers both paths.
+    assert!(
+        dustcal::team::runs() > teams + 100,
+        "the 2-thread run took the team path in {} of 300 steps",
+        dustcal::team::runs() - teams
+    );
     assert_eq!(one.0, two.0, "summaries differ");
     assert_eq!(one.1, two.1, "series differ");
     let _ = std::fs::remove_dir_all(&dir);
