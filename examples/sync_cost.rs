@@ -4,15 +4,15 @@
 //! - `free`: each of two threads does its half of every phase with no synchronisation at
 //!   all (the machine's ceiling);
 //! - `team`: the same halves with a spin barrier after every phase (one long-lived team
-//!   per run, as a fused step would use);
+//!   per run, as the engine's step has used since session 7);
 //! - `rayon`: one `par_chunks_mut` region per phase, chunked like the engine's per-grain
-//!   passes (the engine's present shape).
+//!   passes (the engine's shape before session 7; still its fallback).
 //!
 //! `cargo run --release --example sync_cost -- WORK PHASES STEPS`; WORK is the cost per
 //! element and phase (11 ≈ 40 µs, 33 ≈ 120 µs per phase on one thread here).
 
+use dustcal::team::SpinBarrier;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 const ELEMENTS: usize = 2000;
@@ -24,34 +24,6 @@ fn work(c: &mut [f64], w: usize) {
             y = (y * 0.999_999 + 1e-7).sqrt() + 0.5;
         }
         *x = std::hint::black_box(y);
-    }
-}
-
-/// Sense-reversing barrier for a fixed number of threads: spins, then yields (so that an
-/// oversubscribed machine still makes progress).
-struct SpinBarrier {
-    arrived: AtomicUsize,
-    epoch: AtomicUsize,
-    threads: usize,
-}
-
-impl SpinBarrier {
-    fn wait(&self) {
-        let e = self.epoch.load(Ordering::Acquire);
-        if self.arrived.fetch_add(1, Ordering::AcqRel) + 1 == self.threads {
-            self.arrived.store(0, Ordering::Relaxed);
-            self.epoch.fetch_add(1, Ordering::Release);
-        } else {
-            let mut spins = 0u32;
-            while self.epoch.load(Ordering::Acquire) == e {
-                spins += 1;
-                if spins < 1000 {
-                    std::hint::spin_loop();
-                } else {
-                    std::thread::yield_now();
-                }
-            }
-        }
     }
 }
 
@@ -108,11 +80,7 @@ fn main() {
         }
     });
     let free = time(&mut v, &|v| halves(v, w, phases, steps, None));
-    let barrier = SpinBarrier {
-        arrived: AtomicUsize::new(0),
-        epoch: AtomicUsize::new(0),
-        threads: 2,
-    };
+    let barrier = SpinBarrier::new(2);
     let team = time(&mut v, &|v| halves(v, w, phases, steps, Some(&barrier)));
     let r1 = time(&mut v, &|v| rayon_regions(v, w, phases, steps, 1));
     let r2 = time(&mut v, &|v| rayon_regions(v, w, phases, steps, 2));

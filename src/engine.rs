@@ -6,6 +6,9 @@
 //! contact pointers with ω^n and τ^n/I, make and break contacts exactly and evaluate
 //! forces at x^{n+1}; grains gather their contacts' results in a fixed order;
 //! corrector v^{n+1} = v^n + ½Δt (F^n + F^{n+1})/m (same for ω with I).
+//!
+//! On two or more threads a step without a rebuild runs as one team ([`crate::team`]):
+//! the same passes, separated by barriers instead of three parallel regions.
 
 use nalgebra::Vector3;
 use rayon::prelude::*;
