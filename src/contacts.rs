@@ -54,19 +54,34 @@ pub struct PairList {
     pub damp_force: Vec<f64>,
     /// κ of the previous step (ledger only).
     pub kappa: Vec<f64>,
-    /// Force on grain i of the pair [dyn] (grain j gets minus it, in the gather).
-    pub force: Vec<V3>,
-    /// Torque on grain j of the pair [dyn cm]; grain i's share is summed by the kernel.
-    pub torque_j: Vec<V3>,
     /// CSR offsets of the pairs by i (length N + 1).
     pub first: Vec<u32>,
-    /// Pair indices grouped by j, with offsets `by_j_first` (length N + 1).
-    pub by_j: Vec<u32>,
-    pub by_j_first: Vec<u32>,
-    /// Grain offsets of the kernel's work chunks (see [`PairList::chunk_grains`]): derived
-    /// from `first`, cached because the list changes only at a rebuild.
-    #[serde(skip)]
+    /// Grain offsets of the kernel's work chunks (see [`PairList::chunk_grains`]; first 0,
+    /// last N): fixed by the list, so that the near/far split below is too.
     chunk_grains: Vec<usize>,
+    /// Offsets of each chunk's far pairs in `far_force`/`far_torque` (length chunks + 1).
+    /// A pair is *far* when its grain j lies outside the chunk of its grain i; the kernel
+    /// adds a near pair's j side to grain j's sum itself, and stores a far pair's here,
+    /// in pair order, for the gather.
+    pub chunk_far: Vec<u32>,
+    /// Force on grain i of each far pair [dyn] (grain j gets minus it, in the gather).
+    pub far_force: Vec<V3>,
+    /// Torque on grain j of each far pair [dyn cm].
+    pub far_torque: Vec<V3>,
+    /// Far pairs (indices into `far_force`) grouped by j, in increasing pair index, with
+    /// offsets `far_first` (length N + 1).
+    pub far_by_j: Vec<u32>,
+    pub far_first: Vec<u32>,
+}
+
+/// Grains per work chunk of the per-grain passes and of the pair kernel: about 1/32 of
+/// the grains, between 64 and 2048, so that a small cake still gives both threads many
+/// items (issue 8). Set by the grain count alone, never by the thread count or the
+/// candidates, so that every grain's sum is formed in the same order on any number of
+/// threads and with any Verlet skin (the near/far split of [`PairList`] depends on the
+/// chunks).
+pub fn grains_per_chunk(grains: usize) -> usize {
+    (grains / 32).clamp(64, 2048)
 }
 
 impl PairList {
@@ -78,27 +93,10 @@ impl PairList {
         self.ij.is_empty()
     }
 
-    /// Number of active contacts.
-    /// Splits the grains into chunks of whole grains holding about `pairs_per_chunk`
-    /// pairs each (offsets, first 0, last N), so that every grain's own force sum is formed
-    /// inside one chunk: fixed by the data, not by the thread count. Computed once per list.
-    pub fn chunk_grains(&mut self, pairs_per_chunk: usize) -> &[usize] {
-        if self.chunk_grains.is_empty() {
-            let first = &self.first;
-            let ng = first.len().saturating_sub(1);
-            let mut grains = vec![0usize];
-            let mut g = 0;
-            while g < ng {
-                let start = first[g] as usize;
-                let mut h = g + 1;
-                while h < ng && (first[h] as usize) - start < pairs_per_chunk {
-                    h += 1;
-                }
-                grains.push(h);
-                g = h;
-            }
-            self.chunk_grains = grains;
-        }
+    /// The grain offsets of the kernel's work chunks (first 0, last N): blocks of
+    /// [`grains_per_chunk`] grains, so that every grain's own force sum is formed inside
+    /// one chunk.
+    pub fn chunk_grains(&self) -> &[usize] {
         &self.chunk_grains
     }
 
@@ -111,11 +109,11 @@ impl PairList {
     /// contact even if it is no longer a candidate.
     pub fn rebuild(&mut self, n: usize, candidates: &[Vec<u32>], layout: Layout) {
         let mut old = std::mem::take(self);
-        // The per-pair forces and the j index are outputs of the next evaluation, not
+        // The far pairs' forces and their index are outputs of the next evaluation, not
         // state: freed before the new list is allocated (peak memory of a rebuild).
-        old.force = Vec::new();
-        old.torque_j = Vec::new();
-        old.by_j = Vec::new();
+        old.far_force = Vec::new();
+        old.far_torque = Vec::new();
+        old.far_by_j = Vec::new();
         let old_range = |i: usize| {
             if old.first.len() > i + 1 {
                 old.first[i] as usize..old.first[i + 1] as usize
@@ -142,8 +140,7 @@ impl PairList {
         }
         debug_assert_eq!(new.ij.len(), len);
         drop(old);
-        new.zero_outputs(layout);
-        new.index_by_j(n);
+        new.index_j_sides(n, layout);
         *self = new;
     }
 
@@ -165,17 +162,6 @@ impl PairList {
         if layout.kappa {
             self.kappa.reserve_exact(cap);
         }
-    }
-
-    /// The per-pair outputs of an evaluation (force, j-side torque), zeroed, one per
-    /// pair; allocated last so that a rebuild never holds them twice.
-    fn zero_outputs(&mut self, layout: Layout) {
-        self.force = vec![V3::zeros(); self.ij.len()];
-        self.torque_j = if layout.torques {
-            vec![V3::zeros(); self.ij.len()]
-        } else {
-            Vec::new()
-        };
     }
 
     fn push_from(&mut self, old: &PairList, o: usize, layout: Layout) {
@@ -248,29 +234,52 @@ impl PairList {
             first[i + 1] += first[i];
         }
         l.first = first;
-        l.zero_outputs(layout);
-        l.index_by_j(n);
+        l.index_j_sides(n, layout);
         l
     }
 
-    /// Counting sort of the pair indices by j.
-    fn index_by_j(&mut self, n: usize) {
-        let mut first = vec![0u32; n + 1];
-        for p in &self.ij {
-            first[p[1] as usize + 1] += 1;
+    /// The work chunks, the far pairs of each (in pair order) and their counting sort by
+    /// j; the far outputs zeroed (an inactive candidate's slots hold zeros), allocated
+    /// last so that a rebuild never holds them twice.
+    fn index_j_sides(&mut self, n: usize, layout: Layout) {
+        let mut grains: Vec<usize> = (0..n).step_by(grains_per_chunk(n)).collect();
+        grains.push(n);
+        let mut chunk_far = vec![0u32];
+        let mut far_j = Vec::new();
+        for w in grains.windows(2) {
+            let pairs = self.first[w[0]] as usize..self.first[w[1]] as usize;
+            far_j.extend(
+                self.ij[pairs]
+                    .iter()
+                    .filter(|p| p[1] as usize >= w[1])
+                    .map(|p| p[1]),
+            );
+            chunk_far.push(far_j.len() as u32);
+        }
+        let mut far_first = vec![0u32; n + 1];
+        for &j in &far_j {
+            far_first[j as usize + 1] += 1;
         }
         for i in 0..n {
-            first[i + 1] += first[i];
+            far_first[i + 1] += far_first[i];
         }
-        let mut fill = first.clone();
-        let mut by_j = vec![0u32; self.ij.len()];
-        for (k, p) in self.ij.iter().enumerate() {
-            let slot = &mut fill[p[1] as usize];
-            by_j[*slot as usize] = k as u32;
-            *slot += 1;
+        let mut fill = far_first.clone();
+        let mut far_by_j = vec![0u32; far_j.len()];
+        for (q, &j) in far_j.iter().enumerate() {
+            let next = &mut fill[j as usize];
+            far_by_j[*next as usize] = q as u32;
+            *next += 1;
         }
-        self.by_j = by_j;
-        self.by_j_first = first;
+        self.chunk_grains = grains;
+        self.chunk_far = chunk_far;
+        self.far_by_j = far_by_j;
+        self.far_first = far_first;
+        self.far_force = vec![V3::zeros(); far_j.len()];
+        self.far_torque = if layout.torques {
+            vec![V3::zeros(); far_j.len()]
+        } else {
+            Vec::new()
+        };
     }
 
     /// The active contacts as sample records (pointers default to the line of centres

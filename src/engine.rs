@@ -42,19 +42,12 @@ pub const DEFAULT_SKIN_RADII: f64 = 0.1;
 /// neither the thread count nor the grain count's chunking below.
 const SUM_CHUNK: usize = 2048;
 
-/// Pairs per parallel work item of the pair kernel: about 1/32 of the list, between 256
-/// and 2048, so that a small cake still gives both threads many items (issue 8: a
-/// 2,000-grain cake had 6 items). Set by the data alone, never by the thread count, so the
-/// kernel's per-chunk tallies are summed in the same order on any number of threads.
-fn pair_chunk(pairs: usize) -> usize {
-    (pairs / 32).clamp(256, 2048)
-}
-
-/// Grains per parallel work item of the per-grain passes (predictor, gather): about 1/32
-/// of the grains, between 64 and 2048. Each grain is updated on its own, so the chunking
-/// changes no result; only [`det_sum`] sums across grains, with its own fixed chunk.
+/// Grains per parallel work item of the per-grain passes (predictor, gather): the pair
+/// kernel's chunks ([`crate::contacts::grains_per_chunk`]). Each grain is updated on its
+/// own there, so this chunking changes no result; only [`det_sum`] sums across grains,
+/// with its own fixed chunk.
 fn grain_chunk(grains: usize) -> usize {
-    (grains / 32).clamp(64, 2048)
+    crate::contacts::grains_per_chunk(grains)
 }
 
 /// The shortest contact period that bounds Δt: the sliding period P_slide, or the normal
@@ -227,10 +220,11 @@ impl Predictor<'_> {
 
 /// What the gather reads: the j sides of the pairs and the wall contacts' results.
 struct Gather<'a> {
-    by_j: &'a [u32],
-    by_j_first: &'a [u32],
-    pair_force: &'a [V3],
-    pair_torque_j: &'a [V3],
+    /// The far pairs' j sides (`PairList::far_force`, `far_torque`) and their index by j.
+    far_by_j: &'a [u32],
+    far_first: &'a [u32],
+    far_force: &'a [V3],
+    far_torque: &'a [V3],
     wall_first: &'a [u32],
     wall_force: &'a [V3],
     wall_torque: &'a [V3],
@@ -246,8 +240,8 @@ struct Gather<'a> {
 }
 
 impl Gather<'_> {
-    /// Completes the sums of the grains `first..first + fs.len()` in a fixed order (their
-    /// own i sides, already in `fs`/`ts`, then their j sides, then their walls) and, with
+    /// Completes the sums of the grains `first..first + fs.len()` in a fixed order (what
+    /// the kernel summed in `fs`/`ts`, then their far j sides, then their walls) and, with
     /// `correct`, applies the velocity-Verlet corrector to each (md-model §5.1 step 5).
     fn grains(&self, first: usize, fs: &mut [V3], ts: &mut [V3], vs: &mut [V3], ws: &mut [V3]) {
         let dt = self.dt;
@@ -255,10 +249,11 @@ impl Gather<'_> {
             let g = first + o;
             let mut fa = *f;
             let mut ta = *t;
-            for &k in &self.by_j[self.by_j_first[g] as usize..self.by_j_first[g + 1] as usize] {
-                fa -= self.pair_force[k as usize];
+            let far = self.far_first[g] as usize..self.far_first[g + 1] as usize;
+            for &q in &self.far_by_j[far] {
+                fa -= self.far_force[q as usize];
                 if self.torques {
-                    ta += self.pair_torque_j[k as usize];
+                    ta += self.far_torque[q as usize];
                 }
             }
             let walls = self.wall_first[g] as usize..self.wall_first[g + 1] as usize;
@@ -291,8 +286,9 @@ impl KernelVisitor for PairPass<'_, '_> {
     type Out = Tally;
     fn visit<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(self) -> Tally {
         let p = self.pairs;
-        let grains = p.chunk_grains(pair_chunk(p.len())).to_vec();
+        let grains = p.chunk_grains().to_vec();
         let pairs: Vec<usize> = grains.iter().map(|&g| p.first[g] as usize).collect();
+        let fars: Vec<usize> = p.chunk_far.iter().map(|&q| q as usize).collect();
         let ij: Vec<&[[u32; 2]]> = pairs.windows(2).map(|w| &p.ij[w[0]..w[1]]).collect();
         let mut active = split_at_bounds(&mut p.active, &pairs).into_iter();
         let mut ptr = split_at_bounds(&mut p.ptr, &pairs).into_iter();
@@ -300,8 +296,8 @@ impl KernelVisitor for PairPass<'_, '_> {
         let mut stored = split_at_bounds(&mut p.stored, &pairs).into_iter();
         let mut damp_force = split_at_bounds(&mut p.damp_force, &pairs).into_iter();
         let mut kappa = split_at_bounds(&mut p.kappa, &pairs).into_iter();
-        let mut force = split_at_bounds(&mut p.force, &pairs).into_iter();
-        let mut torque_j = split_at_bounds(&mut p.torque_j, &pairs).into_iter();
+        let mut far_force = split_at_bounds(&mut p.far_force, &fars).into_iter();
+        let mut far_torque = split_at_bounds(&mut p.far_torque, &fars).into_iter();
         let mut grain_force = split_at_bounds(self.grain_force, &grains).into_iter();
         let mut grain_torque = split_at_bounds(self.grain_torque, &grains).into_iter();
         let chunks: Vec<PairChunk> = ij
@@ -318,8 +314,8 @@ impl KernelVisitor for PairPass<'_, '_> {
                 stored: stored.next().unwrap(),
                 damp_force: damp_force.next().unwrap(),
                 kappa: kappa.next().unwrap(),
-                force: force.next().unwrap(),
-                torque_j: torque_j.next().unwrap(),
+                far_force: far_force.next().unwrap(),
+                far_torque: far_torque.next().unwrap(),
             })
             .collect();
         let ctx = self.ctx;
@@ -389,11 +385,11 @@ enum TeamStep {
 ///   (each claimed once, chunk ranges disjoint) and reads `vel`, `omega` whole (written
 ///   only in C);
 /// - B (kernels) reads `pos` and `rot` whole (written only in A) and writes the pair
-///   arrays and `force_new`/`torque_new` of the pair chunks it claims (pair ranges and
-///   grain ranges of distinct chunks are disjoint), one tally slot per chunk, and — on
+///   arrays, far slots and `force_new`/`torque_new` of the pair chunks it claims (the
+///   pair, far and grain ranges of distinct chunks are disjoint), one tally slot per chunk, and — on
 ///   member 0 alone — the wall list;
-/// - C (gather) reads the pairs' `force`/`torque_j` and the wall list's `force`/`torque`
-///   whole (written only in B) and writes `force_new`, `torque_new`, `vel`, `omega` of the
+/// - C (gather) reads the far pairs' `far_force`/`far_torque` and the wall list's
+///   `force`/`torque` whole (written only in B) and writes `force_new`, `torque_new`, `vel`, `omega` of the
 ///   grain chunks it claims.
 ///
 /// Every slice of a phase is dropped before the barrier that ends it, and the barrier
@@ -423,8 +419,9 @@ impl KernelVisitor for TeamPass<'_> {
         let grain_chunks = n.div_ceil(gc);
         let grain_range = |c: usize| c * gc..((c + 1) * gc).min(n);
         let p = &mut sim.pairs;
-        let grains = p.chunk_grains(pair_chunk(p.len())).to_vec();
+        let grains = p.chunk_grains().to_vec();
         let bounds: Vec<usize> = grains.iter().map(|&g| p.first[g] as usize).collect();
+        let far_bounds: Vec<usize> = p.chunk_far.iter().map(|&q| q as usize).collect();
         let pair_chunks = grains.len().saturating_sub(1);
         let mut d2 = vec![0.0f64; grain_chunks];
         let mut tallies = vec![Tally::default(); pair_chunks];
@@ -465,13 +462,14 @@ impl KernelVisitor for TeamPass<'_> {
                 stored,
                 damp_force,
                 kappa,
-                force: pair_force,
-                torque_j,
-                by_j,
-                by_j_first,
+                far_force,
+                far_torque,
+                far_by_j,
+                far_first,
                 ..
             } = pairs;
-            let (ij, by_j, by_j_first): (&[[u32; 2]], &[u32], &[u32]) = (ij, by_j, by_j_first);
+            let (ij, far_by_j, far_first): (&[[u32; 2]], &[u32], &[u32]) =
+                (ij, far_by_j, far_first);
             let (p_active, p_ptr, p_twist) =
                 (Shared::new(active), Shared::new(ptr), Shared::new(twist));
             let (p_stored, p_damp, p_kappa) = (
@@ -479,7 +477,7 @@ impl KernelVisitor for TeamPass<'_> {
                 Shared::new(damp_force),
                 Shared::new(kappa),
             );
-            let (p_force, p_torque_j) = (Shared::new(pair_force), Shared::new(torque_j));
+            let (far_force, far_torque) = (Shared::new(far_force), Shared::new(far_torque));
             let WallList {
                 pw,
                 first: wall_first,
@@ -582,6 +580,7 @@ impl KernelVisitor for TeamPass<'_> {
                     }
                     while let Some(c) = claims_b.claim(t) {
                         let (pr, gr) = (bounds[c]..bounds[c + 1], grains[c]..grains[c + 1]);
+                        let fr = far_bounds[c]..far_bounds[c + 1];
                         // SAFETY: chunk c's pairs and grains are this member's alone in
                         // this phase.
                         let chunk = unsafe {
@@ -596,8 +595,8 @@ impl KernelVisitor for TeamPass<'_> {
                                 stored: p_stored.part_mut(pr.clone()),
                                 damp_force: p_damp.part_mut(pr.clone()),
                                 kappa: p_kappa.part_mut(pr.clone()),
-                                force: p_force.part_mut(pr.clone()),
-                                torque_j: p_torque_j.part_mut(pr),
+                                far_force: far_force.part_mut(fr.clone()),
+                                far_torque: far_torque.part_mut(fr),
                             }
                         };
                         let tally = kernel::pair_chunk_dispatch::<R, S, T, D, L>(&ctx, chunk);
@@ -614,10 +613,10 @@ impl KernelVisitor for TeamPass<'_> {
                 // SAFETY: the pair and wall results are written only in phase B.
                 let src = unsafe {
                     Gather {
-                        by_j,
-                        by_j_first,
-                        pair_force: p_force.all(),
-                        pair_torque_j: p_torque_j.all(),
+                        far_by_j,
+                        far_first,
+                        far_force: far_force.all(),
+                        far_torque: far_torque.all(),
                         wall_first,
                         wall_force: w_force.all(),
                         wall_torque: w_torque.all(),
@@ -906,6 +905,12 @@ impl Simulation {
     }
 
     /// Number of active wall contacts.
+    /// Number of far pair candidates: grain j outside the kernel chunk of grain i, whose
+    /// j side the gather adds (the others' the kernel adds itself).
+    pub fn far_candidates(&self) -> usize {
+        self.pairs.far_force.len()
+    }
+
     pub fn wall_contacts(&self) -> usize {
         self.wall_list.active.iter().filter(|&&a| a).count()
     }
@@ -1098,10 +1103,10 @@ impl Simulation {
     fn gather(&mut self, correct: bool) {
         let (p, wl) = (&self.pairs, &self.wall_list);
         let src = Gather {
-            by_j: &p.by_j,
-            by_j_first: &p.by_j_first,
-            pair_force: &p.force,
-            pair_torque_j: &p.torque_j,
+            far_by_j: &p.far_by_j,
+            far_first: &p.far_first,
+            far_force: &p.far_force,
+            far_torque: &p.far_torque,
             wall_first: &wl.first,
             wall_force: &wl.force,
             wall_torque: &wl.torque,

@@ -127,8 +127,11 @@ pub struct PairChunk<'a> {
     pub damp_force: &'a mut [f64],
     /// κ of the previous step (ledger only).
     pub kappa: &'a mut [f64],
-    pub force: &'a mut [V3],
-    pub torque_j: &'a mut [V3],
+    /// The chunk's far pairs' outputs (`PairList::far_force`, `far_torque`): the pairs
+    /// whose grain j lies beyond the chunk, in pair order. A near pair's j side goes
+    /// straight into grain j's sum in `grain_force`/`grain_torque`.
+    pub far_force: &'a mut [V3],
+    pub far_torque: &'a mut [V3],
 }
 
 /// Potential energy of a pair's tangential springs [erg].
@@ -205,11 +208,13 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     let stored = &mut ch.stored[..used(D)];
     let damp_force = &mut ch.damp_force[..used(D && L)];
     let kappa = &mut ch.kappa[..used(L)];
-    let force = &mut ch.force[..n];
-    let torque_j = &mut ch.torque_j[..used(torques)];
+    let far_force = ch.far_force;
+    let far_torque = &mut ch.far_torque[..if torques { far_force.len() } else { 0 }];
     let g0 = ch.first_grain;
     let grain_force = ch.grain_force;
     let grain_torque = &mut ch.grain_torque[..grain_force.len()];
+    // Grains j >= g_end are outside the chunk: their pairs are far.
+    let g_end = g0 + grain_force.len();
     grain_force.fill(c.base_force);
     grain_torque.fill(V3::zeros());
     let ch = PairChunk {
@@ -223,13 +228,17 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         stored,
         damp_force,
         kappa,
-        force,
-        torque_j,
+        far_force,
+        far_torque,
     };
     // Running sums of the current grain i (pairs are sorted by i), written back when i
-    // changes: the same additions in the same order as summing the slots afterwards.
+    // changes. A grain's slot collects, in this order: the base force, the j sides of its
+    // near pairs (pairs (i, j) with i < j come before grain j's own), then its own i
+    // sides; the gather adds the far j sides and the walls.
     let mut cur = g0;
     let (mut sum_f, mut sum_t) = (c.base_force, V3::zeros());
+    // The next far pair's slot.
+    let mut q = 0usize;
     // Grain i's rotation and its step matrix, built once per grain (not per pair).
     let rotation_of = |g: usize| {
         let r = c.rot[g];
@@ -253,16 +262,23 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         if i != cur {
             ch.grain_force[cur - g0] = sum_f;
             ch.grain_torque[cur - g0] = sum_t;
-            (cur, sum_f, sum_t) = (i, c.base_force, V3::zeros());
+            (cur, sum_f, sum_t) = (i, ch.grain_force[i - g0], ch.grain_torque[i - g0]);
             (rot_i, m_i) = rotation_of(i);
         }
+        // The far slot of this pair (usize::MAX for a near pair).
+        let far = if j >= g_end {
+            q += 1;
+            q - 1
+        } else {
+            usize::MAX
+        };
         let (xi, xj) = (c.pos[i], c.pos[j]);
         let dv = xi - xj;
         let d2 = dv.norm_squared();
         let mut created = false;
         if !ch.active[k] {
-            // An inactive candidate's force and torque slots hold zeros (set on
-            // breaking and on entering the list), so nothing is written here.
+            // An inactive candidate adds nothing: a near one is skipped, a far one's
+            // slots hold zeros (set on breaking and on entering the list).
             if d2 >= touch2 {
                 continue;
             }
@@ -305,9 +321,12 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 }
                 t.d_contact += u;
             }
-            ch.force[k] = V3::zeros();
-            if torques {
-                ch.torque_j[k] = V3::zeros();
+            // A far pair's slots go back to zeros; a near pair adds nothing.
+            if far != usize::MAX {
+                ch.far_force[far] = V3::zeros();
+                if torques {
+                    ch.far_torque[far] = V3::zeros();
+                }
             }
             continue;
         }
@@ -421,11 +440,22 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 t.u_twist += twisting::potential(c.k_twist, phi);
             }
         }
-        ch.force[k] = f;
         sum_f += f;
         if torques {
-            ch.torque_j[k] = tj;
             sum_t += ti;
+        }
+        if far != usize::MAX {
+            ch.far_force[far] = f;
+            if torques {
+                ch.far_torque[far] = tj;
+            }
+        } else {
+            // Grain j > i is in this chunk and not yet summed as an i (md-model §5.1:
+            // Newton's third law, f_j = -f_i).
+            ch.grain_force[j - g0] -= f;
+            if torques {
+                ch.grain_torque[j - g0] += tj;
+            }
         }
     }
     if n > 0 {

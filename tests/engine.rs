@@ -280,3 +280,73 @@ fn spatial_sorting_does_not_change_the_physics() {
     }
     assert_eq!(a.contacts(), b.contacts());
 }
+
+/// A pair's j side is added by the kernel when grain j lies in grain i's work chunk
+/// (near) and by the gather otherwise (far). Renumbering the grains moves pairs between
+/// the two paths; the forces must agree to round-off, grain by grain (1e-9 F_c: swapping
+/// i and j reorders the arithmetic of δ = 2r − d, a difference of nearly equal numbers,
+/// whose round-off the stiff JKR force amplifies to ~1e-11 F_c; a lost or doubled j side
+/// would be ~F_c), and so must the trajectories. (block32 fits one chunk, so only a larger
+/// cake exercises both paths.)
+#[test]
+fn near_and_far_pairs_give_the_same_forces() {
+    let m = Material::silicate();
+    let spec: dustcal::generate::GeneratorSpec = toml::from_str(
+        "method = \"bam\"\nmigration = \"center\"\nparticles = 600\nm1 = 1.0\nm2 = 0.85\n",
+    )
+    .unwrap();
+    let grown = spec.build(&m, 3, None).unwrap();
+    let sorted = grown.sorted_spatially(m.radius);
+    let dt = DEFAULT_DT_FRACTION * m.sliding_period;
+    let mut a = Simulation::new(m.clone(), all_effects(), dt, &grown).unwrap();
+    let mut b = Simulation::new(m.clone(), all_effects(), dt, &sorted).unwrap();
+    // Both paths in use, in different proportions.
+    for s in [&a, &b] {
+        assert!(s.far_candidates() > 0 && s.far_candidates() < s.candidates());
+    }
+    assert_ne!(a.far_candidates(), b.far_candidates());
+    let index_in_b: Vec<usize> = grown
+        .positions
+        .iter()
+        .map(|x| sorted.positions.iter().position(|y| y == x).unwrap())
+        .collect();
+    let (f_c, r) = (m.pair.f_c, m.radius);
+    let check_forces = |a: &Simulation, b: &Simulation| {
+        for (k, &kb) in index_in_b.iter().enumerate() {
+            let df = (a.force[k] - b.force[kb]).norm();
+            let dt = (a.torque[k] - b.torque[kb]).norm();
+            assert!(df <= 1e-9 * f_c, "grain {k}: forces differ by {df:e} dyn");
+            assert!(dt <= 1e-9 * f_c * r, "grain {k}: torques differ by {dt:e}");
+        }
+    };
+    check_forces(&a, &b);
+    // Set in motion, so that contacts roll, slide, twist, break and form.
+    let v: Vec<V3> = (0..grown.len())
+        .map(|k| {
+            V3::new(
+                (k % 7) as f64 - 3.0,
+                (k % 5) as f64 - 2.0,
+                (k % 3) as f64 - 1.0,
+            )
+        })
+        .collect();
+    let vb: Vec<V3> = {
+        let mut vb = vec![V3::zeros(); v.len()];
+        for (k, &kb) in index_in_b.iter().enumerate() {
+            vb[kb] = v[k];
+        }
+        vb
+    };
+    a.set_velocities(v);
+    b.set_velocities(vb);
+    for _ in 0..400 {
+        a.step().unwrap();
+        b.step().unwrap();
+    }
+    check_forces(&a, &b);
+    for (k, &kb) in index_in_b.iter().enumerate() {
+        let d = (a.pos[k] - b.pos[kb]).norm();
+        assert!(d < 1e-9 * r, "grain {k}: trajectories differ by {d:e} cm");
+    }
+    assert_eq!(a.contacts(), b.contacts());
+}
