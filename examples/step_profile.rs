@@ -43,6 +43,11 @@ fn main() {
         }
         let s = t.elapsed().as_secs_f64();
         let gs = (n * steps) as f64 / s;
+        eprintln!(
+            "{} candidates, {:.1} % far (j side added by the gather)",
+            sim.candidates(),
+            100.0 * sim.far_candidates() as f64 / sim.candidates() as f64
+        );
         println!(
             "{n} grains, {} contacts (n_c {:.2}), {threads} threads: {:.3e} grain-steps/s, {:.3e} contact-steps/s, {:.3} ms/step",
             sim.contacts(),
