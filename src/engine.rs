@@ -218,7 +218,7 @@ impl Predictor<'_> {
     }
 }
 
-/// What the gather reads: the j sides of the pairs and the wall contacts' results.
+/// What the gather reads: the far pairs' j sides and the wall contacts' results.
 struct Gather<'a> {
     /// The far pairs' j sides (`PairList::far_force`, `far_torque`) and their index by j.
     far_by_j: &'a [u32],
@@ -386,11 +386,11 @@ enum TeamStep {
 ///   only in C);
 /// - B (kernels) reads `pos` and `rot` whole (written only in A) and writes the pair
 ///   arrays, far slots and `force_new`/`torque_new` of the pair chunks it claims (the
-///   pair, far and grain ranges of distinct chunks are disjoint), one tally slot per chunk, and — on
-///   member 0 alone — the wall list;
+///   pair, far and grain ranges of distinct chunks are disjoint), one tally slot per
+///   chunk, and — on member 0 alone — the wall list;
 /// - C (gather) reads the far pairs' `far_force`/`far_torque` and the wall list's
-///   `force`/`torque` whole (written only in B) and writes `force_new`, `torque_new`, `vel`, `omega` of the
-///   grain chunks it claims.
+///   `force`/`torque` whole (written only in B) and writes `force_new`, `torque_new`,
+///   `vel`, `omega` of the grain chunks it claims.
 ///
 /// Every slice of a phase is dropped before the barrier that ends it, and the barrier
 /// orders all writes of a phase before all reads of the next. So no `&mut` slice ever
@@ -418,7 +418,7 @@ impl KernelVisitor for TeamPass<'_> {
         let gc = grain_chunk(n);
         let grain_chunks = n.div_ceil(gc);
         let grain_range = |c: usize| c * gc..((c + 1) * gc).min(n);
-        let p = &mut sim.pairs;
+        let p = &sim.pairs;
         let grains = p.chunk_grains().to_vec();
         let bounds: Vec<usize> = grains.iter().map(|&g| p.first[g] as usize).collect();
         let far_bounds: Vec<usize> = p.chunk_far.iter().map(|&q| q as usize).collect();
@@ -904,13 +904,13 @@ impl Simulation {
         self.pairs.len()
     }
 
-    /// Number of active wall contacts.
     /// Number of far pair candidates: grain j outside the kernel chunk of grain i, whose
     /// j side the gather adds (the others' the kernel adds itself).
     pub fn far_candidates(&self) -> usize {
         self.pairs.far_force.len()
     }
 
+    /// Number of active wall contacts.
     pub fn wall_contacts(&self) -> usize {
         self.wall_list.active.iter().filter(|&&a| a).count()
     }

@@ -3,9 +3,10 @@
 //! Const parameters: `R`, `S`, `T` are the rolling, sliding and twisting springs
 //! (0 off, 1 elastic, 2 with inelastic limit), `D` normal damping, `L` the energy
 //! ledger. Each pair adds its force and torque on grain i to that grain's running sum
-//! (chunks hold whole grains) and writes its j side to its own slot; the engine gathers
-//! the j sides in a fixed order (see [`crate::engine`]), so results do not depend on the
-//! thread count.
+//! (chunks hold whole blocks of grains). Its j side goes into grain j's sum too when j is
+//! in the chunk's block (a near pair), or else to the pair's far slot, which the engine
+//! gathers in a fixed order (see [`crate::engine`]); so results depend on neither the
+//! thread count nor the Verlet skin.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
