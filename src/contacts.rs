@@ -468,3 +468,72 @@ fn merge(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The kernel adds a near pair's j side itself and leaves a far pair's (grain j beyond
+    /// grain i's block) to the gather: every pair must be exactly one of the two, each far
+    /// pair must have one slot in its chunk's range, and the gather's index must list a
+    /// grain's far pairs in increasing pair order (its fixed summation order).
+    #[test]
+    fn far_pairs_are_those_leaving_their_block_indexed_by_j() {
+        let n = 200;
+        // Every grain i paired with a few j > i, near and far.
+        let candidates: Vec<Vec<u32>> = (0..n as u32)
+            .map(|i| {
+                [1, 2, 63, 64, 65, 130]
+                    .iter()
+                    .map(|d| i + d)
+                    .filter(|&j| j < n as u32)
+                    .collect()
+            })
+            .collect();
+        let layout = Layout {
+            pointers: true,
+            anchor: false,
+            twist: true,
+            stored: true,
+            damp_force: false,
+            kappa: false,
+            torques: true,
+        };
+        let mut l = PairList::default();
+        l.rebuild(n, &candidates, layout);
+        let blocks = l.chunk_grains().to_vec();
+        assert_eq!(blocks, vec![0, 64, 128, 192, 200]);
+        let block_end = |g: usize| blocks[blocks.iter().rposition(|&b| b <= g).unwrap() + 1];
+        let mut far_pairs = Vec::new();
+        for (c, w) in blocks.windows(2).enumerate() {
+            let pairs = l.first[w[0]] as usize..l.first[w[1]] as usize;
+            let fars: Vec<usize> = pairs
+                .clone()
+                .filter(|&k| l.ij[k][1] as usize >= block_end(l.ij[k][0] as usize))
+                .collect();
+            assert_eq!(
+                (l.chunk_far[c + 1] - l.chunk_far[c]) as usize,
+                fars.len(),
+                "chunk {c}"
+            );
+            far_pairs.extend(fars);
+        }
+        assert!(!far_pairs.is_empty() && far_pairs.len() < l.len());
+        assert_eq!(l.far_force.len(), far_pairs.len());
+        assert_eq!(l.far_torque.len(), far_pairs.len());
+        // The index by j: slot q is the q-th far pair in pair order.
+        for j in 0..n {
+            let listed: Vec<usize> = l.far_by_j
+                [l.far_first[j] as usize..l.far_first[j + 1] as usize]
+                .iter()
+                .map(|&q| far_pairs[q as usize])
+                .collect();
+            let want: Vec<usize> = far_pairs
+                .iter()
+                .copied()
+                .filter(|&k| l.ij[k][1] as usize == j)
+                .collect();
+            assert_eq!(listed, want, "far pairs of grain {j}");
+        }
+    }
+}
