@@ -38,8 +38,11 @@ fn main() {
             sim.step().expect("step");
         }
         let t = std::time::Instant::now();
+        let (mut batched, mut active) = (0u64, 0u64);
         for _ in 0..steps {
             sim.step().expect("step");
+            batched += sim.last_tally.batched;
+            active += sim.last_tally.active;
         }
         let s = t.elapsed().as_secs_f64();
         let gs = (n * steps) as f64 / s;
@@ -47,6 +50,10 @@ fn main() {
             "{} candidates, {:.1} % far (j side added by the gather)",
             sim.candidates(),
             100.0 * sim.far_candidates() as f64 / sim.candidates() as f64
+        );
+        eprintln!(
+            "{:.1} % of the contact updates on the four-lane path",
+            100.0 * batched as f64 / active.max(1) as f64
         );
         println!(
             "{n} grains, {} contacts (n_c {:.2}), {threads} threads: {:.3e} grain-steps/s, {:.3e} contact-steps/s, {:.3} ms/step",

@@ -7,6 +7,12 @@
 //! in the chunk's block (a near pair), or else to the pair's far slot, which the engine
 //! gathers in a fixed order (see [`crate::engine`]); so results depend on neither the
 //! thread count nor the Verlet skin.
+//!
+//! Without the ledger, pairs are evaluated four at a time (`pair_batch`, on the lane
+//! types of [`crate::lanes`]); a lane that makes, breaks or limits a contact goes to the
+//! scalar path (`pair_scalar`), and the sums are still taken pair by pair. Both paths
+//! do the same operations in the same order, so they give the same bits
+//! (`tests/kernel_lanes.rs`).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -15,6 +21,7 @@ use nalgebra::{Matrix3, Vector3};
 use crate::contact::pointers::GrainRotation;
 use crate::contact::{jkr, pointers, rolling, sliding, twisting};
 use crate::effects::{Effects, Glue, GlueReference, Spring};
+use crate::lanes::{F4, M4, V4};
 use crate::ledger::Tally;
 use crate::material::JkrConstants;
 
@@ -157,6 +164,15 @@ pub fn force_baseline_kernel(on: bool) {
     BASELINE_ONLY.store(on, Ordering::Relaxed);
 }
 
+/// When set, every pair takes the scalar path (for the test that the four-lane batch
+/// path gives the same bits).
+static SCALAR_ONLY: AtomicBool = AtomicBool::new(false);
+
+/// Forces the scalar path for every pair (`true`) or lets the kernel batch four pairs.
+pub fn force_scalar_pairs(on: bool) {
+    SCALAR_ONLY.store(on, Ordering::Relaxed);
+}
+
 /// [`pair_chunk`], compiled a second time with AVX2 and run where the CPU has it. The
 /// arithmetic is the same IEEE 754 operations in the same order (Rust never fuses a
 /// multiply and an add on its own), so both builds give the same bits; AVX2's
@@ -192,9 +208,6 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     ch: PairChunk,
 ) -> Tally {
     let mut t = Tally::default();
-    let touch2 = 4.0 * c.radius * c.radius;
-    let reach = 2.0 * c.radius + c.pair.delta_c;
-    let reach2 = reach * reach;
     let ptrs = R > 0 || S > 0;
     let torques = ptrs || T > 0;
     // Re-slice every per-contact array to the chunk length once, so that indexing by
@@ -218,7 +231,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     let g_end = g0 + grain_force.len();
     grain_force.fill(c.base_force);
     grain_torque.fill(V3::zeros());
-    let ch = PairChunk {
+    let mut ch = PairChunk {
         first_grain: g0,
         grain_force,
         grain_torque,
@@ -257,213 +270,447 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     } else {
         (GrainRotation::NONE, Matrix3::identity())
     };
-    for k in 0..n {
-        let [i, j] = ch.ij[k];
-        let (i, j) = (i as usize, j as usize);
-        if i != cur {
-            ch.grain_force[cur - g0] = sum_f;
-            ch.grain_torque[cur - g0] = sum_t;
-            (cur, sum_f, sum_t) = (i, ch.grain_force[i - g0], ch.grain_torque[i - g0]);
-            (rot_i, m_i) = rotation_of(i);
-        }
-        // The far slot of this pair (usize::MAX for a near pair).
-        let far = if j >= g_end {
-            q += 1;
-            q - 1
-        } else {
-            usize::MAX
-        };
-        let (xi, xj) = (c.pos[i], c.pos[j]);
-        let dv = xi - xj;
-        let d2 = dv.norm_squared();
-        let mut created = false;
-        if !ch.active[k] {
-            // An inactive candidate adds nothing: a near one is skipped, a far one's
-            // slots hold zeros (set on breaking and on entering the list).
-            if d2 >= touch2 {
-                continue;
+    // Pairs go four at a time through the lane path where it applies (no ledger: its
+    // tallies stay scalar); the lanes it cannot finish, and the last n mod 4 pairs,
+    // take the scalar path. Both give the same bits.
+    let lanes = !L && !SCALAR_ONLY.load(Ordering::Relaxed);
+    let mut k = 0;
+    while k < n {
+        let batch = (lanes && k + 4 <= n).then(|| pair_batch::<R, S, T, D>(c, &ch, k));
+        let width = if batch.is_some() { 4 } else { 1 };
+        for l in 0..width {
+            let kk = k + l;
+            let [i, j] = ch.ij[kk];
+            let (i, j) = (i as usize, j as usize);
+            if i != cur {
+                ch.grain_force[cur - g0] = sum_f;
+                ch.grain_torque[cur - g0] = sum_t;
+                (cur, sum_f, sum_t) = (i, ch.grain_force[i - g0], ch.grain_torque[i - g0]);
+                (rot_i, m_i) = rotation_of(i);
             }
-            // Contact made on touching, d < 2r (md-model §2 hysteresis).
-            created = true;
-            ch.active[k] = true;
-            t.made += 1;
-            let dist = d2.sqrt();
-            let n = dv / dist;
-            if ptrs {
-                ch.ptr[k] = [-n, n];
-            }
-            if T > 0 {
-                ch.twist[k] = 0.0;
-            }
-            if D {
-                ch.stored[k] = if c.damp_start_zero {
-                    0.0
-                } else {
-                    2.0 * c.radius - dist
-                };
-                if L {
-                    ch.damp_force[k] = 0.0;
-                }
-            }
-        } else if d2 > reach2 {
-            // Broken beyond 2r + δ_c: book the potential left in the bond (md-model §3.6).
-            ch.active[k] = false;
-            t.broken += 1;
-            if L {
-                let n = dv / d2.sqrt();
-                let mut u =
-                    c.kappa(&xi, &xj) * c.normal_modifier * jkr::potential(&c.pair, c.pair.a_c);
-                if ptrs {
-                    let [n1, n2] = ch.ptr[k];
-                    u += spring_energy::<R, S>(c, &n1, &n2, &n);
-                }
-                if T > 0 {
-                    u += twisting::potential(c.k_twist, ch.twist[k]);
-                }
-                t.d_contact += u;
-            }
-            // A far pair's slots go back to zeros; a near pair adds nothing.
-            if far != usize::MAX {
-                ch.far_force[far] = V3::zeros();
-                if torques {
-                    ch.far_torque[far] = V3::zeros();
-                }
-            }
-            continue;
-        }
-        t.active += 1;
-        let dist = d2.sqrt();
-        let n = dv * (1.0 / dist);
-        let delta = 2.0 * c.radius - dist;
-        // JKR normal force (Wada et al. 2007 Eq. 3) with m_n and the glue factor κ.
-        let (s_a, _) = jkr::solve(&c.pair, delta);
-        let a = c.pair.a0 * s_a * s_a;
-        let kappa = c.kappa(&xi, &xj);
-        let scale = kappa * c.normal_modifier;
-        let mut fn_ = scale * jkr::force_s(&c.pair, s_a);
-        if L {
-            let u0 = c.normal_modifier * jkr::potential_s(&c.pair, s_a);
-            let u = kappa * u0;
-            t.u_normal += u;
-            if created {
-                t.d_contact -= u;
+            // The far slot of this pair (usize::MAX for a near pair).
+            let far = if j >= g_end {
+                q += 1;
+                q - 1
             } else {
-                // A moving glue plate (or a grain crossing the glue zone) changes κ at
-                // fixed δ: the work of the glue field is U₀ Δκ (the force κF₀ has no
-                // −U₀∇κ term, md-model §10.1).
-                t.w_glue += (kappa - ch.kappa[k]) * u0;
-            }
-            ch.kappa[k] = kappa;
-        }
-        if D {
-            // F += c a v_n, v_n from the backward difference of δ (md-model §2).
-            let vn = (delta - ch.stored[k]) / c.dt;
-            let fd = (c.damp_visco * a + c.damp_constant) * vn;
-            fn_ += fd;
-            ch.stored[k] = delta;
-            if L {
-                // Trapezoidal work of the damping force over the step, consistent with
-                // the velocity-Verlet energy change to O(Δt³) per step.
-                t.d_damp += 0.5 * (ch.damp_force[k] + fd) * vn * c.dt;
-                ch.damp_force[k] = fd;
-            }
-        }
-        let mut f = fn_ * n;
-        let mut ti = V3::zeros();
-        let mut tj = V3::zeros();
-        if ptrs {
-            let [mut n1, mut n2] = ch.ptr[k];
-            if !created {
-                n1 = pointers::apply(&m_i, &n1);
-                n2 = pointers::apply(&c.rot[j].matrix(), &n2);
-            }
-            // Inelastic limits, sliding first, then rolling on the corrected pointers
-            // (md-model §3.5); each dissipates k ξ_crit × slip, the work of the yield
-            // force, which matches the trapezoidal work of the integrator.
-            let (mut z, mut dn_n) = (V3::zeros(), 0.0);
-            if S > 0 {
-                let slip;
-                (z, dn_n, slip) =
-                    sliding::limited_zeta(S == 2, &mut n1, &mut n2, &n, c.radius, c.xi_slide);
-                if L {
-                    t.d_slide += c.k_slide * c.xi_slide * slip;
+                usize::MAX
+            };
+            let outcome = match &batch {
+                Some(b) if b.regular.0[l] => {
+                    if ptrs {
+                        ch.ptr[kk] = [b.n1.lane(l), b.n2.lane(l)];
+                    }
+                    if T > 0 {
+                        ch.twist[kk] = b.phi.0[l];
+                    }
+                    if D {
+                        ch.stored[kk] = b.delta.0[l];
+                    }
+                    t.active += 1;
+                    t.batched += 1;
+                    Outcome::Force(b.f.lane(l), b.ti.lane(l), b.tj.lane(l))
+                }
+                Some(b) if b.idle.0[l] => Outcome::Idle,
+                _ => pair_scalar::<R, S, T, D, L>(c, &mut ch, &mut t, kk, &rot_i, &m_i),
+            };
+            match outcome {
+                Outcome::Idle => {}
+                Outcome::Broken => {
+                    // A far pair's slots go back to zeros; a near pair adds nothing.
+                    if far != usize::MAX {
+                        ch.far_force[far] = V3::zeros();
+                        if torques {
+                            ch.far_torque[far] = V3::zeros();
+                        }
+                    }
+                }
+                Outcome::Force(f, ti, tj) => {
+                    sum_f += f;
+                    if torques {
+                        sum_t += ti;
+                    }
+                    if far != usize::MAX {
+                        ch.far_force[far] = f;
+                        if torques {
+                            ch.far_torque[far] = tj;
+                        }
+                    } else {
+                        // Grain j > i is in this chunk and not yet summed as an i
+                        // (md-model §5.1: Newton's third law, f_j = -f_i).
+                        ch.grain_force[j - g0] -= f;
+                        if torques {
+                            ch.grain_torque[j - g0] += tj;
+                        }
+                    }
                 }
             }
-            if R == 2
-                && let Some(slip) =
-                    rolling::limit_pair(&mut n1, &mut n2, c.pair.reduced_radius, c.xi_roll)
-            {
-                if L {
-                    t.d_roll += c.k_roll * c.xi_roll * slip;
-                }
-                if S > 0 {
-                    (z, dn_n) = sliding::zeta(&n1, &n2, &n);
-                }
-            }
-            if S > 0 {
-                let (fs, tsi, tsj) =
-                    sliding::force_torque_from(c.k_slide, c.radius, &n1, &n2, &z, dn_n, dist);
-                f += fs;
-                ti += tsi;
-                tj += tsj;
-            }
-            if R > 0 {
-                let tr = rolling::torque(c.k_roll, c.pair.reduced_radius, &n1, &n2);
-                ti += tr;
-                tj -= tr;
-            }
-            if L {
-                if S > 0 {
-                    t.u_slide += 0.5 * c.k_slide * c.radius * c.radius * z.norm_squared();
-                }
-                if R > 0 {
-                    t.u_roll += rolling::potential(c.k_roll, c.pair.reduced_radius, &n1, &n2);
-                }
-            }
-            ch.ptr[k] = [n1, n2];
         }
-        if T > 0 {
-            let mut phi = ch.twist[k];
-            if !created {
-                phi = twisting::advance_by(phi, &rot_i.theta, &c.rot[j].theta, &n);
-            }
-            if T == 2 {
-                if L {
-                    t.d_twist += twisting::dissipation(c.k_twist, phi, c.phi_twist);
-                }
-                phi = twisting::limit(phi, c.phi_twist);
-            }
-            ch.twist[k] = phi;
-            let tt = -c.k_twist * phi * n;
-            ti += tt;
-            tj -= tt;
-            if L {
-                t.u_twist += twisting::potential(c.k_twist, phi);
-            }
-        }
-        sum_f += f;
-        if torques {
-            sum_t += ti;
-        }
-        if far != usize::MAX {
-            ch.far_force[far] = f;
-            if torques {
-                ch.far_torque[far] = tj;
-            }
-        } else {
-            // Grain j > i is in this chunk and not yet summed as an i (md-model §5.1:
-            // Newton's third law, f_j = -f_i).
-            ch.grain_force[j - g0] -= f;
-            if torques {
-                ch.grain_torque[j - g0] += tj;
-            }
-        }
+        k += width;
     }
     if n > 0 {
         ch.grain_force[cur - g0] = sum_f;
         ch.grain_torque[cur - g0] = sum_t;
     }
     t
+}
+
+/// What one pair adds to the grains' sums in a step.
+enum Outcome {
+    /// An inactive candidate that stays apart: nothing (its far slots already hold zeros).
+    Idle,
+    /// A contact broken this step: a far pair's slots are reset to zeros.
+    Broken,
+    /// A contact: the force on grain i [dyn] and the torques on i and j [dyn cm].
+    Force(V3, V3, V3),
+}
+
+/// One pair on the scalar path (md-model §2–3): makes, breaks or updates the contact's
+/// state and books the ledger.
+#[inline(always)]
+fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(
+    c: &Ctx,
+    ch: &mut PairChunk,
+    t: &mut Tally,
+    k: usize,
+    rot_i: &GrainRotation,
+    m_i: &Matrix3<f64>,
+) -> Outcome {
+    let touch2 = 4.0 * c.radius * c.radius;
+    let reach = 2.0 * c.radius + c.pair.delta_c;
+    let reach2 = reach * reach;
+    let ptrs = R > 0 || S > 0;
+    let [i, j] = ch.ij[k];
+    let (i, j) = (i as usize, j as usize);
+    let (xi, xj) = (c.pos[i], c.pos[j]);
+    let dv = xi - xj;
+    let d2 = dv.norm_squared();
+    let mut created = false;
+    if !ch.active[k] {
+        // An inactive candidate adds nothing: a near one is skipped, a far one's
+        // slots hold zeros (set on breaking and on entering the list).
+        if d2 >= touch2 {
+            return Outcome::Idle;
+        }
+        // Contact made on touching, d < 2r (md-model §2 hysteresis).
+        created = true;
+        ch.active[k] = true;
+        t.made += 1;
+        let dist = d2.sqrt();
+        let n = dv / dist;
+        if ptrs {
+            ch.ptr[k] = [-n, n];
+        }
+        if T > 0 {
+            ch.twist[k] = 0.0;
+        }
+        if D {
+            ch.stored[k] = if c.damp_start_zero {
+                0.0
+            } else {
+                2.0 * c.radius - dist
+            };
+            if L {
+                ch.damp_force[k] = 0.0;
+            }
+        }
+    } else if d2 > reach2 {
+        // Broken beyond 2r + δ_c: book the potential left in the bond (md-model §3.6).
+        ch.active[k] = false;
+        t.broken += 1;
+        if L {
+            let n = dv / d2.sqrt();
+            let mut u = c.kappa(&xi, &xj) * c.normal_modifier * jkr::potential(&c.pair, c.pair.a_c);
+            if ptrs {
+                let [n1, n2] = ch.ptr[k];
+                u += spring_energy::<R, S>(c, &n1, &n2, &n);
+            }
+            if T > 0 {
+                u += twisting::potential(c.k_twist, ch.twist[k]);
+            }
+            t.d_contact += u;
+        }
+        return Outcome::Broken;
+    }
+    t.active += 1;
+    let dist = d2.sqrt();
+    let n = dv * (1.0 / dist);
+    let delta = 2.0 * c.radius - dist;
+    // JKR normal force (Wada et al. 2007 Eq. 3) with m_n and the glue factor κ.
+    let (s_a, _) = jkr::solve(&c.pair, delta);
+    let a = c.pair.a0 * s_a * s_a;
+    let kappa = c.kappa(&xi, &xj);
+    let scale = kappa * c.normal_modifier;
+    let mut fn_ = scale * jkr::force_s(&c.pair, s_a);
+    if L {
+        let u0 = c.normal_modifier * jkr::potential_s(&c.pair, s_a);
+        let u = kappa * u0;
+        t.u_normal += u;
+        if created {
+            t.d_contact -= u;
+        } else {
+            // A moving glue plate (or a grain crossing the glue zone) changes κ at
+            // fixed δ: the work of the glue field is U₀ Δκ (the force κF₀ has no
+            // −U₀∇κ term, md-model §10.1).
+            t.w_glue += (kappa - ch.kappa[k]) * u0;
+        }
+        ch.kappa[k] = kappa;
+    }
+    if D {
+        // F += c a v_n, v_n from the backward difference of δ (md-model §2).
+        let vn = (delta - ch.stored[k]) / c.dt;
+        let fd = (c.damp_visco * a + c.damp_constant) * vn;
+        fn_ += fd;
+        ch.stored[k] = delta;
+        if L {
+            // Trapezoidal work of the damping force over the step, consistent with
+            // the velocity-Verlet energy change to O(Δt³) per step.
+            t.d_damp += 0.5 * (ch.damp_force[k] + fd) * vn * c.dt;
+            ch.damp_force[k] = fd;
+        }
+    }
+    let mut f = fn_ * n;
+    let mut ti = V3::zeros();
+    let mut tj = V3::zeros();
+    if ptrs {
+        let [mut n1, mut n2] = ch.ptr[k];
+        if !created {
+            n1 = pointers::apply(m_i, &n1);
+            n2 = pointers::apply(&c.rot[j].matrix(), &n2);
+        }
+        // Inelastic limits, sliding first, then rolling on the corrected pointers
+        // (md-model §3.5); each dissipates k ξ_crit × slip, the work of the yield
+        // force, which matches the trapezoidal work of the integrator.
+        let (mut z, mut dn_n) = (V3::zeros(), 0.0);
+        if S > 0 {
+            let slip;
+            (z, dn_n, slip) =
+                sliding::limited_zeta(S == 2, &mut n1, &mut n2, &n, c.radius, c.xi_slide);
+            if L {
+                t.d_slide += c.k_slide * c.xi_slide * slip;
+            }
+        }
+        if R == 2
+            && let Some(slip) =
+                rolling::limit_pair(&mut n1, &mut n2, c.pair.reduced_radius, c.xi_roll)
+        {
+            if L {
+                t.d_roll += c.k_roll * c.xi_roll * slip;
+            }
+            if S > 0 {
+                (z, dn_n) = sliding::zeta(&n1, &n2, &n);
+            }
+        }
+        if S > 0 {
+            let (fs, tsi, tsj) =
+                sliding::force_torque_from(c.k_slide, c.radius, &n1, &n2, &z, dn_n, dist);
+            f += fs;
+            ti += tsi;
+            tj += tsj;
+        }
+        if R > 0 {
+            let tr = rolling::torque(c.k_roll, c.pair.reduced_radius, &n1, &n2);
+            ti += tr;
+            tj -= tr;
+        }
+        if L {
+            if S > 0 {
+                t.u_slide += 0.5 * c.k_slide * c.radius * c.radius * z.norm_squared();
+            }
+            if R > 0 {
+                t.u_roll += rolling::potential(c.k_roll, c.pair.reduced_radius, &n1, &n2);
+            }
+        }
+        ch.ptr[k] = [n1, n2];
+    }
+    if T > 0 {
+        let mut phi = ch.twist[k];
+        if !created {
+            phi = twisting::advance_by(phi, &rot_i.theta, &c.rot[j].theta, &n);
+        }
+        if T == 2 {
+            if L {
+                t.d_twist += twisting::dissipation(c.k_twist, phi, c.phi_twist);
+            }
+            phi = twisting::limit(phi, c.phi_twist);
+        }
+        ch.twist[k] = phi;
+        let tt = -c.k_twist * phi * n;
+        ti += tt;
+        tj -= tt;
+        if L {
+            t.u_twist += twisting::potential(c.k_twist, phi);
+        }
+    }
+    Outcome::Force(f, ti, tj)
+}
+
+/// Four consecutive pairs evaluated at once, for the lanes that are a plain update of an
+/// existing contact (no ledger). The state is not written here.
+struct Batch {
+    /// Contacts that stay made with every limit inside its threshold: their outputs
+    /// below are final.
+    regular: M4,
+    /// Inactive candidates that stay apart.
+    idle: M4,
+    /// Force on grain i [dyn], torques on i and j [dyn cm].
+    f: V4,
+    ti: V4,
+    tj: V4,
+    /// The updated pointers, twist angle [rad] and stored overlap [cm].
+    n1: V4,
+    n2: V4,
+    phi: F4,
+    delta: F4,
+}
+
+/// The step rotations of four grains ([`pointers::step_rotation_from`], lane by lane),
+/// as rows of the matrix.
+#[inline(always)]
+fn step_rotation4(theta: &V4, u: &V4) -> [V4; 3] {
+    let h = u.scale(F4::splat(0.5));
+    let d = 1.0 - h.dot(u);
+    let (hxy, hxz, hyz) = (h.x * u.y, h.x * u.z, h.y * u.z);
+    [
+        V4 {
+            x: d + h.x * u.x,
+            y: hxy - theta.z,
+            z: hxz + theta.y,
+        },
+        V4 {
+            x: hxy + theta.z,
+            y: d + h.y * u.y,
+            z: hyz - theta.x,
+        },
+        V4 {
+            x: hxz - theta.y,
+            y: hyz + theta.x,
+            z: d + h.z * u.z,
+        },
+    ]
+}
+
+/// [`pointers::apply`] in four lanes: M n (each row's sum in nalgebra's order), renormalised.
+#[inline(always)]
+fn apply4(m: &[V4; 3], n: &V4) -> V4 {
+    let v = V4 {
+        x: m[0].dot(n),
+        y: m[1].dot(n),
+        z: m[2].dot(n),
+    };
+    v.scale(1.0 / v.norm_squared().sqrt())
+}
+
+/// The lane path of [`pair_scalar`] for pairs `k0 .. k0 + 4` of the chunk: the same
+/// operations in the same order for the lanes it marks regular.
+#[inline(always)]
+fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
+    c: &Ctx,
+    ch: &PairChunk,
+    k0: usize,
+) -> Batch {
+    let touch2 = 4.0 * c.radius * c.radius;
+    let reach = 2.0 * c.radius + c.pair.delta_c;
+    let reach2 = reach * reach;
+    let ptrs = R > 0 || S > 0;
+    let ij = &ch.ij[k0..k0 + 4];
+    let gi = |l: usize| ij[l][0] as usize;
+    let gj = |l: usize| ij[l][1] as usize;
+    let dv = V4::gather(|l| c.pos[gi(l)]) - V4::gather(|l| c.pos[gj(l)]);
+    let d2 = dv.norm_squared();
+    let active = M4(std::array::from_fn(|l| ch.active[k0 + l]));
+    let idle = !active & d2.ge(F4::splat(touch2));
+    let mut regular = active & !d2.gt(F4::splat(reach2));
+    let dist = d2.sqrt();
+    let n = dv.scale(1.0 / dist);
+    let delta = 2.0 * c.radius - dist;
+    // JKR normal force (Wada et al. 2007 Eq. 3) with m_n and the glue factor κ.
+    let (s_a, jkr_scalar) = jkr::solve4(&c.pair, delta);
+    regular = regular & !jkr_scalar;
+    let a = c.pair.a0 * s_a * s_a;
+    let kappa = F4(std::array::from_fn(|l| {
+        c.kappa(&c.pos[gi(l)], &c.pos[gj(l)])
+    }));
+    let scale = kappa * c.normal_modifier;
+    let mut fn_ = scale * jkr::force_s4(&c.pair, s_a);
+    if D {
+        // F += c a v_n, v_n from the backward difference of δ (md-model §2).
+        let stored = F4(std::array::from_fn(|l| ch.stored[k0 + l]));
+        let vn = (delta - stored) / c.dt;
+        fn_ = fn_ + (c.damp_visco * a + c.damp_constant) * vn;
+    }
+    let mut f = n.scale(fn_);
+    let mut ti = V4::ZERO;
+    let mut tj = V4::ZERO;
+    let (mut n1, mut n2) = (V4::ZERO, V4::ZERO);
+    if ptrs {
+        let rot_i = |l: usize| c.rot[gi(l)];
+        let rot_j = |l: usize| c.rot[gj(l)];
+        let m_i = step_rotation4(
+            &V4::gather(|l| rot_i(l).theta),
+            &V4::gather(|l| rot_i(l).spin),
+        );
+        let m_j = step_rotation4(
+            &V4::gather(|l| rot_j(l).theta),
+            &V4::gather(|l| rot_j(l).spin),
+        );
+        n1 = apply4(&m_i, &V4::gather(|l| ch.ptr[k0 + l][0]));
+        n2 = apply4(&m_j, &V4::gather(|l| ch.ptr[k0 + l][1]));
+        // A lane past an inelastic threshold goes to the scalar path (sliding::limit,
+        // rolling::limit_pair); the test of each is the scalar one.
+        let mut z = V4::ZERO;
+        let mut dn_n = F4::ZERO;
+        if S > 0 {
+            let dn = n1 - n2;
+            dn_n = dn.dot(&n);
+            z = dn - n.scale(dn_n);
+            if S == 2 {
+                let r2 = c.radius * c.radius;
+                regular = regular & !(r2 * z.norm_squared()).gt(F4::splat(c.xi_slide * c.xi_slide));
+            }
+        }
+        if R == 2 {
+            let rr = c.pair.reduced_radius;
+            let roll2 = rr * rr * (n1 + n2).norm_squared();
+            regular = regular & roll2.le(F4::splat(c.xi_roll * c.xi_roll));
+        }
+        if S > 0 {
+            // sliding::force_torque_from
+            let kr2 = c.k_slide * c.radius * c.radius;
+            f = f + z.scale(kr2 * dn_n / dist);
+            ti = ti + n1.cross(&z).scale(F4::splat(-kr2));
+            tj = tj + n2.cross(&z).scale(F4::splat(kr2));
+        }
+        if R > 0 {
+            // rolling::torque
+            let rr = c.pair.reduced_radius;
+            let tr = n1.cross(&n2).scale(F4::splat(-c.k_roll * rr * rr));
+            ti = ti + tr;
+            tj = tj - tr;
+        }
+    }
+    let mut phi = F4::ZERO;
+    if T > 0 {
+        let twist = F4(std::array::from_fn(|l| ch.twist[k0 + l]));
+        let dtheta = V4::gather(|l| c.rot[gi(l)].theta) - V4::gather(|l| c.rot[gj(l)].theta);
+        phi = twist + dtheta.dot(&n);
+        if T == 2 {
+            phi = F4(phi.0.map(|p| twisting::limit(p, c.phi_twist)));
+        }
+        let tt = n.scale(-c.k_twist * phi);
+        ti = ti + tt;
+        tj = tj - tt;
+    }
+    Batch {
+        regular,
+        idle,
+        f,
+        ti,
+        tj,
+        n1,
+        n2,
+        phi,
+        delta,
+    }
 }
 
 /// The wall contacts (md-model §4.2), all in one chunk.

@@ -31,6 +31,9 @@ pub struct Tally {
     pub wall_broken: u64,
     pub active: u64,
     pub wall_active: u64,
+    /// Of the `active` pairs, those finished on the kernel's four-lane path (a
+    /// diagnostic of `kernel::pair_chunk`; the rest took the scalar path).
+    pub batched: u64,
 }
 
 impl Tally {
@@ -53,6 +56,7 @@ impl Tally {
         self.wall_broken += o.wall_broken;
         self.active += o.active;
         self.wall_active += o.wall_active;
+        self.batched += o.batched;
     }
 }
 

@@ -9,6 +9,7 @@ pub mod effects;
 pub mod engine;
 pub mod error;
 pub mod kernel;
+pub mod lanes;
 pub mod ledger;
 pub mod material;
 pub mod neighbors;

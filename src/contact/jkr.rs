@@ -1,6 +1,7 @@
 //! JKR normal interaction (Johnson, Kendall & Roberts 1971; Dominik & Tielens 1997;
 //! Wada et al. 2007): contact radius from overlap, force and potential.
 
+use crate::lanes::{F4, M4};
 use crate::material::JkrConstants;
 
 /// Maximum Newton iterations of the a(δ) solve (a guard: from the table seed one or two
@@ -121,6 +122,51 @@ pub fn solve(c: &JkrConstants, delta: f64) -> (f64, u32) {
     (s_c() + w, it)
 }
 
+/// [`solve`] for four overlaps at once, lane by lane the same operations in the same
+/// order (so the same bits). Returns s and the lanes that need the scalar solve: those
+/// whose Newton derivative vanished (the scalar's fallback seed, never seen from the
+/// table seed).
+#[inline(always)]
+pub fn solve4(c: &JkrConstants, delta: F4) -> (F4, M4) {
+    let du = ((delta + c.delta_c) / c.delta0).max(F4::ZERO);
+    let pos = (du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX);
+    let in_table = pos.lt(F4::splat(SEED_NODES as f64));
+    // floor = the scalar's truncation `pos as usize` (pos ≥ 0), so `frac` has its bits.
+    let node = pos.floor();
+    let frac = pos - node;
+    let table = seed_table();
+    let (mut lo, mut hi) = (F4::ZERO, F4::ZERO);
+    for l in 0..4 {
+        if in_table.0[l] {
+            // 0 ≤ node < 2³²: adding 2⁵² puts the integer in the low mantissa bits.
+            let k = ((node.0[l] + 4_503_599_627_370_496.0).to_bits() & 0xffff_ffff) as usize;
+            (lo.0[l], hi.0[l]) = (table[k], table[k + 1]);
+        }
+    }
+    let sc = s_c();
+    let quadratic = (du / (18.0 * sc * sc)).sqrt();
+    let mut w = F4::select(in_table, lo + frac * (hi - lo), quadratic);
+    // Newton as in `newton`, each lane stopping at its own convergence.
+    let (c3, c2) = (12.0 * sc, 18.0 * sc * sc);
+    let zero = du.le(F4::ZERO);
+    w = F4::select(zero, F4::ZERO, w);
+    let mut done = zero;
+    let mut scalar = M4::NONE;
+    let mut it = 0;
+    while it < MAX_NEWTON_ITERATIONS && !done.all() {
+        it += 1;
+        let q = ((3.0 * w + c3) * w + c2) * w * w - du;
+        let qp = ((12.0 * w + 3.0 * c3) * w + 2.0 * c2) * w;
+        scalar = scalar | (!done & qp.le(F4::ZERO));
+        let next = (w - q / qp).max(F4::ZERO);
+        let converged = (next - w).abs().le(NEWTON_TOLERANCE * next);
+        let frozen = done | scalar;
+        w = F4::select(frozen, w, next);
+        done = frozen | converged;
+    }
+    (s_c() + w, scalar)
+}
+
 /// The table alone, linearly interpolated, without a Newton step: s = √(a/a₀) (for the
 /// accuracy-versus-time measurement; the engine always takes the Newton step).
 pub fn solve_table_only(c: &JkrConstants, delta: f64) -> f64 {
@@ -158,6 +204,13 @@ pub fn contact_radius_counted(c: &JkrConstants, delta: f64) -> (f64, u32) {
 /// Normal force from s = √(a/a₀): F = 4F_c(s⁶ − s³) (Wada et al. 2007 Eq. 3).
 #[inline]
 pub fn force_s(c: &JkrConstants, s: f64) -> f64 {
+    let s3 = s * s * s;
+    4.0 * c.f_c * s3 * (s3 - 1.0)
+}
+
+/// [`force_s`] for four lanes (the same operations in the same order).
+#[inline(always)]
+pub fn force_s4(c: &JkrConstants, s: F4) -> F4 {
     let s3 = s * s * s;
     4.0 * c.f_c * s3 * (s3 - 1.0)
 }
