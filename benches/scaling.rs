@@ -75,7 +75,8 @@ fn steps(c: &mut Criterion) {
                         sim
                     })
                 });
-                b.iter(|| pool.install(|| sim.step().expect("step")))
+                // Timed on a worker of the pool, as `dustcal run` steps.
+                pool.install(|| b.iter(|| sim.step().expect("step")))
             });
         }
     }

@@ -85,7 +85,7 @@ fn bench(c: &mut Criterion) {
         let mut sim =
             pool.install(|| Simulation::new(m.clone(), Effects::default(), dt, &unsorted).unwrap());
         g.bench_function("all-growth-order/1t", |b| {
-            b.iter(|| pool.install(|| sim.step().unwrap()))
+            pool.install(|| b.iter(|| sim.step().unwrap()))
         });
     }
     for threads in [1usize, 2] {
@@ -104,8 +104,10 @@ fn bench(c: &mut Criterion) {
                 sim.contacts(),
                 sim.coordination_number()
             );
+            // The timing loop runs on a worker of the pool, as `dustcal run` steps do
+            // (a step handed to the pool from outside costs a wake-up per pass).
             g.bench_function(format!("{name}/{threads}t"), |b| {
-                b.iter(|| pool.install(|| sim.step().unwrap()))
+                pool.install(|| b.iter(|| sim.step().unwrap()))
             });
         }
     }
