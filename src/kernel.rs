@@ -296,7 +296,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 usize::MAX
             };
             let outcome = match &batch {
-                Some(b) if b.regular.0[l] => {
+                Some(b) if b.regular.lane(l) => {
                     if ptrs {
                         ch.ptr[kk] = [b.n1.lane(l), b.n2.lane(l)];
                     }
@@ -310,7 +310,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                     t.batched += 1;
                     Outcome::Force(b.f.lane(l), b.ti.lane(l), b.tj.lane(l))
                 }
-                Some(b) if b.idle.0[l] => Outcome::Idle,
+                Some(b) if b.idle.lane(l) => Outcome::Idle,
                 _ => pair_scalar::<R, S, T, D, L>(c, &mut ch, &mut t, kk, &rot_i, &m_i),
             };
             match outcome {
@@ -612,12 +612,13 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     let reach = 2.0 * c.radius + c.pair.delta_c;
     let reach2 = reach * reach;
     let ptrs = R > 0 || S > 0;
-    let ij = &ch.ij[k0..k0 + 4];
-    let gi = |l: usize| ij[l][0] as usize;
-    let gj = |l: usize| ij[l][1] as usize;
+    let ij: [[u32; 2]; 4] = std::array::from_fn(|l| ch.ij[k0 + l]);
+    let (ii, jj) = (ij.map(|p| p[0] as usize), ij.map(|p| p[1] as usize));
+    let gi = |l: usize| ii[l];
+    let gj = |l: usize| jj[l];
     let dv = V4::gather(|l| c.pos[gi(l)]) - V4::gather(|l| c.pos[gj(l)]);
     let d2 = dv.norm_squared();
-    let active = M4(std::array::from_fn(|l| ch.active[k0 + l]));
+    let active = M4::from_bools(std::array::from_fn(|l| ch.active[k0 + l]));
     let idle = !active & d2.ge(F4::splat(touch2));
     let mut regular = active & !d2.gt(F4::splat(reach2));
     let dist = d2.sqrt();
@@ -627,9 +628,13 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     let (s_a, jkr_scalar) = jkr::solve4(&c.pair, delta);
     regular = regular & !jkr_scalar;
     let a = c.pair.a0 * s_a * s_a;
-    let kappa = F4(std::array::from_fn(|l| {
-        c.kappa(&c.pos[gi(l)], &c.pos[gj(l)])
-    }));
+    let kappa = if c.glue.is_some() {
+        F4(std::array::from_fn(|l| {
+            c.kappa(&c.pos[gi(l)], &c.pos[gj(l)])
+        }))
+    } else {
+        F4::splat(1.0)
+    };
     let scale = kappa * c.normal_modifier;
     let mut fn_ = scale * jkr::force_s4(&c.pair, s_a);
     if D {

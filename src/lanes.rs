@@ -14,9 +14,10 @@ use nalgebra::Vector3;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct F4(pub [f64; 4]);
 
-/// Four lane flags.
+/// Four lane flags, each all ones (set) or all zeros (clear), the form of a vector
+/// comparison's result, so that a select is one blend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct M4(pub [bool; 4]);
+pub struct M4([u64; 4]);
 
 #[inline(always)]
 fn map2(a: [f64; 4], b: [f64; 4], f: impl Fn(f64, f64) -> f64) -> [f64; 4] {
@@ -25,7 +26,7 @@ fn map2(a: [f64; 4], b: [f64; 4], f: impl Fn(f64, f64) -> f64) -> [f64; 4] {
 
 #[inline(always)]
 fn cmp(a: [f64; 4], b: [f64; 4], f: impl Fn(f64, f64) -> bool) -> M4 {
-    M4([f(a[0], b[0]), f(a[1], b[1]), f(a[2], b[2]), f(a[3], b[3])])
+    M4::from_bools([f(a[0], b[0]), f(a[1], b[1]), f(a[2], b[2]), f(a[3], b[3])])
 }
 
 macro_rules! lane_op {
@@ -106,28 +107,34 @@ impl F4 {
     pub fn lt(self, o: F4) -> M4 {
         cmp(self.0, o.0, |a, b| a < b)
     }
-    /// `self` where `m` is set, else `other`.
+    /// `a` where `m` is set, else `b` (bit for bit).
     #[inline(always)]
     pub fn select(m: M4, a: F4, b: F4) -> F4 {
-        F4([
-            if m.0[0] { a.0[0] } else { b.0[0] },
-            if m.0[1] { a.0[1] } else { b.0[1] },
-            if m.0[2] { a.0[2] } else { b.0[2] },
-            if m.0[3] { a.0[3] } else { b.0[3] },
-        ])
+        F4(std::array::from_fn(|l| {
+            f64::from_bits((a.0[l].to_bits() & m.0[l]) | (b.0[l].to_bits() & !m.0[l]))
+        }))
     }
 }
 
 impl M4 {
-    pub const NONE: M4 = M4([false; 4]);
+    pub const NONE: M4 = M4([0; 4]);
 
     #[inline(always)]
+    pub fn from_bools(b: [bool; 4]) -> M4 {
+        M4(b.map(|x| if x { u64::MAX } else { 0 }))
+    }
+    /// Whether lane `l` is set.
+    #[inline(always)]
+    pub fn lane(self, l: usize) -> bool {
+        self.0[l] != 0
+    }
+    #[inline(always)]
     pub fn any(self) -> bool {
-        self.0[0] | self.0[1] | self.0[2] | self.0[3]
+        (self.0[0] | self.0[1] | self.0[2] | self.0[3]) != 0
     }
     #[inline(always)]
     pub fn all(self) -> bool {
-        self.0[0] & self.0[1] & self.0[2] & self.0[3]
+        (self.0[0] & self.0[1] & self.0[2] & self.0[3]) != 0
     }
 }
 
@@ -310,7 +317,8 @@ mod tests {
         let a = F4([1.0, 2.0, 3.0, 4.0]);
         let b = F4::splat(2.5);
         let m = a.gt(b);
-        assert_eq!(m, M4([false, false, true, true]));
+        assert_eq!(m, M4::from_bools([false, false, true, true]));
+        assert!(m.lane(2) && !m.lane(1));
         assert!(m.any() && !m.all() && (m | !m).all() && !(m & !m).any());
         assert_eq!(F4::select(m, a, b), F4([2.5, 2.5, 3.0, 4.0]));
     }

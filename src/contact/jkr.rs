@@ -137,7 +137,7 @@ pub fn solve4(c: &JkrConstants, delta: F4) -> (F4, M4) {
     let table = seed_table();
     let (mut lo, mut hi) = (F4::ZERO, F4::ZERO);
     for l in 0..4 {
-        if in_table.0[l] {
+        if in_table.lane(l) {
             // 0 ≤ node < 2³²: adding 2⁵² puts the integer in the low mantissa bits.
             let k = ((node.0[l] + 4_503_599_627_370_496.0).to_bits() & 0xffff_ffff) as usize;
             (lo.0[l], hi.0[l]) = (table[k], table[k + 1]);
