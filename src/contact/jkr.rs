@@ -256,6 +256,47 @@ mod tests {
         Material::silicate().pair
     }
 
+    /// The four-lane solve gives the scalar solve's bits for every overlap, from beyond
+    /// pull-off over the table's end to the leading-order seed, and its force too.
+    #[test]
+    fn four_lane_solve_gives_the_scalar_bits() {
+        let c = pair();
+        let table_end = SEED_T_MAX * SEED_T_MAX * span() * c.delta0 - c.delta_c;
+        let mut deltas = vec![
+            -2.0 * c.delta_c,
+            -c.delta_c,
+            -c.delta_c * (1.0 - 1e-15),
+            -c.delta_c * (1.0 - 1e-9),
+            0.0,
+            c.delta0,
+            table_end * (1.0 - 1e-12),
+            table_end,
+            table_end * (1.0 + 1e-12),
+            3.0 * table_end,
+            f64::NAN,
+        ];
+        deltas.extend((0..997).map(|k| -c.delta_c + (k as f64).powf(1.7) * 1e-3 * c.delta0));
+        while deltas.len() % 4 != 0 {
+            deltas.push(c.delta0);
+        }
+        let mut fallback = 0;
+        for quad in deltas.chunks(4) {
+            let d = F4([quad[0], quad[1], quad[2], quad[3]]);
+            let (s4, scalar) = solve4(&c, d);
+            let f4 = force_s4(&c, s4);
+            for l in 0..4 {
+                if scalar.lane(l) {
+                    fallback += 1;
+                    continue;
+                }
+                let s = solve(&c, quad[l]).0;
+                assert_eq!(s4.0[l].to_bits(), s.to_bits(), "s at δ = {:e}", quad[l]);
+                assert_eq!(f4.0[l].to_bits(), force_s(&c, s).to_bits());
+            }
+        }
+        assert_eq!(fallback, 0, "lanes sent to the scalar solve");
+    }
+
     #[test]
     fn force_vanishes_at_equilibrium_overlap() {
         let c = pair();
