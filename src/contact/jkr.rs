@@ -284,13 +284,13 @@ mod tests {
             let d = F4([quad[0], quad[1], quad[2], quad[3]]);
             let (s4, scalar) = solve4(&c, d);
             let f4 = force_s4(&c, s4);
-            for l in 0..4 {
+            for (l, &delta) in quad.iter().enumerate() {
                 if scalar.lane(l) {
                     fallback += 1;
                     continue;
                 }
-                let s = solve(&c, quad[l]).0;
-                assert_eq!(s4.0[l].to_bits(), s.to_bits(), "s at δ = {:e}", quad[l]);
+                let s = solve(&c, delta).0;
+                assert_eq!(s4.0[l].to_bits(), s.to_bits(), "s at δ = {delta:e}");
                 assert_eq!(f4.0[l].to_bits(), force_s(&c, s).to_bits());
             }
         }
