@@ -253,23 +253,14 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     let (mut sum_f, mut sum_t) = (c.base_force, V3::zeros());
     // The next far pair's slot.
     let mut q = 0usize;
-    // Grain i's rotation and its step matrix, built once per grain (not per pair).
-    let rotation_of = |g: usize| {
-        let r = c.rot[g];
-        (
-            r,
-            if ptrs {
-                r.matrix()
-            } else {
-                Matrix3::identity()
-            },
-        )
-    };
-    let (mut rot_i, mut m_i) = if n > 0 {
-        rotation_of(g0)
+    // Grain i's rotation, and its step matrix, built when the scalar path first needs it
+    // for this grain (the lane path builds its own) and then kept for the grain's pairs.
+    let mut rot_i = if n > 0 {
+        c.rot[g0]
     } else {
-        (GrainRotation::NONE, Matrix3::identity())
+        GrainRotation::NONE
     };
+    let mut m_i: Option<Matrix3<f64>> = None;
     // Pairs go four at a time through the lane path where it applies (no ledger: its
     // tallies stay scalar); the lanes it cannot finish, and the last n mod 4 pairs,
     // take the scalar path. Both give the same bits.
@@ -286,7 +277,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 ch.grain_force[cur - g0] = sum_f;
                 ch.grain_torque[cur - g0] = sum_t;
                 (cur, sum_f, sum_t) = (i, ch.grain_force[i - g0], ch.grain_torque[i - g0]);
-                (rot_i, m_i) = rotation_of(i);
+                (rot_i, m_i) = (c.rot[i], None);
             }
             // The far slot of this pair (usize::MAX for a near pair).
             let far = if j >= g_end {
@@ -311,7 +302,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                     Outcome::Force(b.f.lane(l), b.ti.lane(l), b.tj.lane(l))
                 }
                 Some(b) if b.idle.lane(l) => Outcome::Idle,
-                _ => pair_scalar::<R, S, T, D, L>(c, &mut ch, &mut t, kk, &rot_i, &m_i),
+                _ => pair_scalar::<R, S, T, D, L>(c, &mut ch, &mut t, kk, &rot_i, &mut m_i),
             };
             match outcome {
                 Outcome::Idle => {}
@@ -373,7 +364,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
     t: &mut Tally,
     k: usize,
     rot_i: &GrainRotation,
-    m_i: &Matrix3<f64>,
+    m_i: &mut Option<Matrix3<f64>>,
 ) -> Outcome {
     let touch2 = 4.0 * c.radius * c.radius;
     let reach = 2.0 * c.radius + c.pair.delta_c;
@@ -474,7 +465,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
     if ptrs {
         let [mut n1, mut n2] = ch.ptr[k];
         if !created {
-            n1 = pointers::apply(m_i, &n1);
+            n1 = pointers::apply(m_i.get_or_insert_with(|| rot_i.matrix()), &n1);
             n2 = pointers::apply(&c.rot[j].matrix(), &n2);
         }
         // Inelastic limits, sliding first, then rolling on the corrected pointers
