@@ -345,6 +345,31 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     t
 }
 
+/// The normal damping force of contact `k` with overlap `delta` and contact radius `a`:
+/// F_d = (c_v a + c) v_n, v_n from the backward difference of δ (md-model §2); stores δ
+/// for the next step and, with the ledger, books the damping work.
+#[inline(always)]
+fn damping<const L: bool>(
+    c: &Ctx,
+    delta: f64,
+    a: f64,
+    k: usize,
+    stored: &mut [f64],
+    damp_force: &mut [f64],
+    t: &mut Tally,
+) -> f64 {
+    let vn = (delta - stored[k]) / c.dt;
+    let fd = (c.damp_visco * a + c.damp_constant) * vn;
+    stored[k] = delta;
+    if L {
+        // Trapezoidal work of the damping force over the step, consistent with the
+        // velocity-Verlet energy change to O(Δt³) per step.
+        t.d_damp += 0.5 * (damp_force[k] + fd) * vn * c.dt;
+        damp_force[k] = fd;
+    }
+    fd
+}
+
 /// What one pair adds to the grains' sums in a step.
 enum Outcome {
     /// An inactive candidate that stays apart: nothing (its far slots already hold zeros).
@@ -447,17 +472,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
         ch.kappa[k] = kappa;
     }
     if D {
-        // F += c a v_n, v_n from the backward difference of δ (md-model §2).
-        let vn = (delta - ch.stored[k]) / c.dt;
-        let fd = (c.damp_visco * a + c.damp_constant) * vn;
-        fn_ += fd;
-        ch.stored[k] = delta;
-        if L {
-            // Trapezoidal work of the damping force over the step, consistent with
-            // the velocity-Verlet energy change to O(Δt³) per step.
-            t.d_damp += 0.5 * (ch.damp_force[k] + fd) * vn * c.dt;
-            ch.damp_force[k] = fd;
-        }
+        fn_ += damping::<L>(c, delta, a, k, ch.stored, ch.damp_force, t);
     }
     let mut f = fn_ * n;
     let mut ti = V3::zeros();
@@ -837,16 +852,7 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         }
         let mut record = -fn_ * nw;
         if D {
-            let vn = (delta - ch.stored[k]) / c.dt;
-            let fd = (c.damp_visco * a + c.damp_constant) * vn;
-            fn_ += fd;
-            ch.stored[k] = delta;
-            if L {
-                // Trapezoidal work of the damping force over the step, consistent with
-                // the velocity-Verlet energy change to O(Δt³) per step.
-                t.d_damp += 0.5 * (ch.damp_force[k] + fd) * vn * c.dt;
-                ch.damp_force[k] = fd;
-            }
+            fn_ += damping::<L>(c, delta, a, k, ch.stored, ch.damp_force, &mut t);
         }
         let mut f = fn_ * nw;
         let mut tq = V3::zeros();

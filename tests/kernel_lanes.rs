@@ -3,10 +3,9 @@
 //! limits a contact is handed to the scalar code. Checked on a kicked cake, where all
 //! of these happen, for several effect sets (each its own monomorphised kernel).
 
+mod common;
+
 use dustcal::effects::{Damping, Effects, Glue, Spring};
-use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation};
-use dustcal::generate::GeneratorSpec;
-use dustcal::material::Material;
 use dustcal::walls::Wall;
 use nalgebra::Vector3;
 
@@ -22,41 +21,17 @@ struct Outcome {
 
 fn run(fx: Effects, scalar: bool) -> Outcome {
     dustcal::kernel::force_scalar_pairs(scalar);
-    let m = Material::silicate();
-    let spec: GeneratorSpec = toml::from_str(
-        "method = \"bam\"\nmigration = \"center\"\nparticles = 1200\nm1 = 1.0\nm2 = 0.85\n",
-    )
-    .unwrap();
-    let sample = spec.build(&m, 5, None).unwrap().sorted_spatially(m.radius);
-    let mut sim = Simulation::new(
-        m.clone(),
-        fx,
-        DEFAULT_DT_FRACTION * m.sliding_period,
-        &sample,
-    )
-    .unwrap();
+    let mut sim = common::bam_simulation(1200, 5, fx);
     if fx.glue.is_some() {
         // A glued plate just below the lowest grain: pairs within 8 r of it have κ > 1.
         let low = sim.pos.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
-        let mut plate = Wall::new(
-            "bottom",
-            Vector3::new(0.0, low - m.radius, 0.0),
-            Vector3::y(),
-        )
-        .unwrap();
+        let r = sim.material.radius;
+        let mut plate = Wall::new("bottom", Vector3::new(0.0, low - r, 0.0), Vector3::y()).unwrap();
         plate.glue = true;
         sim.set_walls(vec![plate]).unwrap();
     }
-    // A fixed, irregular kick from the grain index: contacts roll, slide, twist past
-    // their limits, break and form.
-    let v: Vec<Vector3<f64>> = (0..sim.len())
-        .map(|k| {
-            let s = (k as f64 * 0.618_033_988_75).fract() - 0.5;
-            let t = (k as f64 * 0.414_213_562_37).fract() - 0.5;
-            Vector3::new(s, t, s * t) * 300.0 // cm/s
-        })
-        .collect();
-    sim.set_velocities(v);
+    // Contacts roll, slide, twist past their limits, break and form.
+    sim.set_velocities(common::index_kick(sim.len(), 300.0));
     let (mut made, mut broken, mut batched, mut active) = (0, 0, 0, 0);
     for _ in 0..250 {
         sim.step().unwrap();

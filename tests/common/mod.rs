@@ -18,6 +18,7 @@ use dustcal::scene::Scene;
 use serde_json::{Map, Value};
 
 /// `<temp>/dustcal-<tag>-<pid>-<name>`, removed if it is there (not created).
+#[allow(dead_code)]
 pub fn tmp(tag: &str, name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("dustcal-{tag}-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -261,4 +262,43 @@ pub fn run_and_stop(scene: &Scene, dir: &Path, resume: Resume, stop: u64, name: 
         }
         other => panic!("{name}: expected an interruption at {stop}, got {other:?}"),
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Kicked cakes for the kernel comparisons (tests/kernel_isa.rs, tests/kernel_lanes.rs).
+// ---------------------------------------------------------------------------------------
+
+/// A simulation of a Morton-sorted BAM cake (center migration, m₁ = 1, m₂ = 0.85, so
+/// n_c ≈ 5.7) of `n` silicate grains grown with `seed`, under `fx`, at the default Δt.
+#[allow(dead_code)]
+pub fn bam_simulation(
+    n: usize,
+    seed: u64,
+    fx: dustcal::effects::Effects,
+) -> dustcal::engine::Simulation {
+    let m = dustcal::material::Material::silicate();
+    let spec: dustcal::generate::GeneratorSpec = toml::from_str(&format!(
+        "method = \"bam\"\nmigration = \"center\"\nparticles = {n}\nm1 = 1.0\nm2 = 0.85\n"
+    ))
+    .unwrap();
+    let sample = spec
+        .build(&m, seed, None)
+        .unwrap()
+        .sorted_spatially(m.radius);
+    let dt = dustcal::engine::DEFAULT_DT_FRACTION * m.sliding_period;
+    dustcal::engine::Simulation::new(m, fx, dt, &sample).unwrap()
+}
+
+/// Fixed, irregular velocities from the grain index, up to `speed` / 2 per component
+/// [cm/s]: enough to make a cake's contacts roll, slide and twist past their limits,
+/// break and form.
+#[allow(dead_code)]
+pub fn index_kick(grains: usize, speed: f64) -> Vec<nalgebra::Vector3<f64>> {
+    (0..grains)
+        .map(|k| {
+            let s = (k as f64 * 0.618_033_988_75).fract() - 0.5;
+            let t = (k as f64 * 0.414_213_562_37).fract() - 0.5;
+            nalgebra::Vector3::new(s, t, s * t) * speed
+        })
+        .collect()
 }
