@@ -102,6 +102,14 @@ pub struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
+    /// Squared centre distances at which a pair touches, (2r)², and breaks, (2r + δ_c)²
+    /// (md-model §2 hysteresis) [cm²].
+    #[inline(always)]
+    fn contact_range2(&self) -> (f64, f64) {
+        let reach = 2.0 * self.radius + self.pair.delta_c;
+        (4.0 * self.radius * self.radius, reach * reach)
+    }
+
     #[inline]
     fn kappa(&self, xi: &V3, xj: &V3) -> f64 {
         let Some(g) = &self.glue else { return 1.0 };
@@ -253,13 +261,8 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     let (mut sum_f, mut sum_t) = (c.base_force, V3::zeros());
     // The next far pair's slot.
     let mut q = 0usize;
-    // Grain i's rotation, and its step matrix, built when the scalar path first needs it
-    // for this grain (the lane path builds its own) and then kept for the grain's pairs.
-    let mut rot_i = if n > 0 {
-        c.rot[g0]
-    } else {
-        GrainRotation::NONE
-    };
+    // Grain i's step matrix, built when the scalar path first needs it for this grain
+    // (the lane path builds its own) and then kept for the grain's pairs.
     let mut m_i: Option<Matrix3<f64>> = None;
     // Pairs go four at a time through the lane path where it applies (no ledger: its
     // tallies stay scalar); the lanes it cannot finish, and the last n mod 4 pairs,
@@ -277,7 +280,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 ch.grain_force[cur - g0] = sum_f;
                 ch.grain_torque[cur - g0] = sum_t;
                 (cur, sum_f, sum_t) = (i, ch.grain_force[i - g0], ch.grain_torque[i - g0]);
-                (rot_i, m_i) = (c.rot[i], None);
+                m_i = None;
             }
             // The far slot of this pair (usize::MAX for a near pair).
             let far = if j >= g_end {
@@ -302,7 +305,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                     Outcome::Force(b.f.lane(l), b.ti.lane(l), b.tj.lane(l))
                 }
                 Some(b) if b.idle.lane(l) => Outcome::Idle,
-                _ => pair_scalar::<R, S, T, D, L>(c, &mut ch, &mut t, kk, &rot_i, &mut m_i),
+                _ => pair_scalar::<R, S, T, D, L>(c, &mut ch, &mut t, kk, &mut m_i),
             };
             match outcome {
                 Outcome::Idle => {}
@@ -388,12 +391,9 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
     ch: &mut PairChunk,
     t: &mut Tally,
     k: usize,
-    rot_i: &GrainRotation,
     m_i: &mut Option<Matrix3<f64>>,
 ) -> Outcome {
-    let touch2 = 4.0 * c.radius * c.radius;
-    let reach = 2.0 * c.radius + c.pair.delta_c;
-    let reach2 = reach * reach;
+    let (touch2, reach2) = c.contact_range2();
     let ptrs = R > 0 || S > 0;
     let [i, j] = ch.ij[k];
     let (i, j) = (i as usize, j as usize);
@@ -480,7 +480,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
     if ptrs {
         let [mut n1, mut n2] = ch.ptr[k];
         if !created {
-            n1 = pointers::apply(m_i.get_or_insert_with(|| rot_i.matrix()), &n1);
+            n1 = pointers::apply(m_i.get_or_insert_with(|| c.rot[i].matrix()), &n1);
             n2 = pointers::apply(&c.rot[j].matrix(), &n2);
         }
         // Inelastic limits, sliding first, then rolling on the corrected pointers
@@ -531,7 +531,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
     if T > 0 {
         let mut phi = ch.twist[k];
         if !created {
-            phi = twisting::advance_by(phi, &rot_i.theta, &c.rot[j].theta, &n);
+            phi = twisting::advance_by(phi, &c.rot[i].theta, &c.rot[j].theta, &n);
         }
         if T == 2 {
             if L {
@@ -614,15 +614,11 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     ch: &PairChunk,
     k0: usize,
 ) -> Batch {
-    let touch2 = 4.0 * c.radius * c.radius;
-    let reach = 2.0 * c.radius + c.pair.delta_c;
-    let reach2 = reach * reach;
+    let (touch2, reach2) = c.contact_range2();
     let ptrs = R > 0 || S > 0;
     let ij: [[u32; 2]; 4] = std::array::from_fn(|l| ch.ij[k0 + l]);
-    let (ii, jj) = (ij.map(|p| p[0] as usize), ij.map(|p| p[1] as usize));
-    let gi = |l: usize| ii[l];
-    let gj = |l: usize| jj[l];
-    let dv = V4::gather(|l| c.pos[gi(l)]) - V4::gather(|l| c.pos[gj(l)]);
+    let (gi, gj) = (ij.map(|p| p[0] as usize), ij.map(|p| p[1] as usize));
+    let dv = V4::gather(|l| c.pos[gi[l]]) - V4::gather(|l| c.pos[gj[l]]);
     let d2 = dv.norm_squared();
     let active = M4::from_bools(std::array::from_fn(|l| ch.active[k0 + l]));
     let idle = !active & d2.ge(F4::splat(touch2));
@@ -636,7 +632,7 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     let a = c.pair.a0 * s_a * s_a;
     let kappa = if c.glue.is_some() {
         F4(std::array::from_fn(|l| {
-            c.kappa(&c.pos[gi(l)], &c.pos[gj(l)])
+            c.kappa(&c.pos[gi[l]], &c.pos[gj[l]])
         }))
     } else {
         F4::splat(1.0)
@@ -654,8 +650,8 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     let mut tj = V4::ZERO;
     let (mut n1, mut n2) = (V4::ZERO, V4::ZERO);
     if ptrs {
-        let rot_i = |l: usize| c.rot[gi(l)];
-        let rot_j = |l: usize| c.rot[gj(l)];
+        let rot_i = |l: usize| c.rot[gi[l]];
+        let rot_j = |l: usize| c.rot[gj[l]];
         let m_i = step_rotation4(
             &V4::gather(|l| rot_i(l).theta),
             &V4::gather(|l| rot_i(l).spin),
@@ -702,7 +698,7 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     let mut phi = F4::ZERO;
     if T > 0 {
         let twist = F4(std::array::from_fn(|l| ch.twist[k0 + l]));
-        let dtheta = V4::gather(|l| c.rot[gi(l)].theta) - V4::gather(|l| c.rot[gj(l)].theta);
+        let dtheta = V4::gather(|l| c.rot[gi[l]].theta) - V4::gather(|l| c.rot[gj[l]].theta);
         phi = twist + dtheta.dot(&n);
         if T == 2 {
             phi = F4(phi.0.map(|p| twisting::limit(p, c.phi_twist)));
