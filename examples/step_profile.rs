@@ -1,6 +1,7 @@
 //! Times full engine steps on a resting BAM cake, for profiling (`perf record`) and
-//! quick comparisons: `cargo run --release --example step_profile -- N STEPS THREADS`.
-//! Prints grain-steps/s and contact-steps/s of the timed steps.
+//! quick comparisons: `cargo run --release --example step_profile -- N STEPS THREADS
+//! [noprefetch]` (the last word switches off the kernel's prefetch of grain j). Prints
+//! grain-steps/s and contact-steps/s of the timed steps.
 
 use dustcal::effects::Effects;
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation};
@@ -8,8 +9,11 @@ use dustcal::generate::GeneratorSpec;
 use dustcal::material::Material;
 
 fn main() {
+    let no_prefetch = std::env::args().any(|a| a == "noprefetch");
+    dustcal::kernel::prefetch_j_grains(!no_prefetch);
     let args: Vec<usize> = std::env::args()
         .skip(1)
+        .filter(|a| a != "noprefetch")
         .map(|a| a.parse().expect("N STEPS THREADS as integers"))
         .collect();
     let (n, steps, threads) = (

@@ -24,6 +24,7 @@ use crate::effects::{Effects, Glue, GlueReference, Spring};
 use crate::lanes::{F4, M4, V4};
 use crate::ledger::Tally;
 use crate::material::JkrConstants;
+use crate::prefetch::prefetch;
 
 type V3 = Vector3<f64>;
 
@@ -176,6 +177,21 @@ pub fn force_baseline_kernel(on: bool) {
 /// path gives the same bits).
 static SCALAR_ONLY: AtomicBool = AtomicBool::new(false);
 
+/// Set by [`prefetch_j_grains`]`(false)`.
+static PREFETCH_OFF: AtomicBool = AtomicBool::new(false);
+
+/// How many pairs ahead of the one being evaluated grain j's data is asked for: 16 gave
+/// +14–16 % at 200,000 grains on one thread, 32 the same, 64 less
+/// (`docs/performance.md`, session 11).
+const PREFETCH_PAIRS: usize = 16;
+
+/// Whether the pair kernel asks for grain j's position and rotation ahead of its pair
+/// ([`crate::prefetch`]; on by default). The results are the same either way; for the
+/// tests that check so, and for timing it.
+pub fn prefetch_j_grains(on: bool) {
+    PREFETCH_OFF.store(!on, Ordering::Relaxed);
+}
+
 /// Forces the scalar path for every pair (`true`) or lets the kernel batch four pairs.
 pub fn force_scalar_pairs(on: bool) {
     SCALAR_ONLY.store(on, Ordering::Relaxed);
@@ -268,10 +284,25 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     // tallies stay scalar); the lanes it cannot finish, and the last n mod 4 pairs,
     // take the scalar path. Both give the same bits.
     let lanes = !L && !SCALAR_ONLY.load(Ordering::Relaxed);
+    // Grain j's position and rotation are asked for PREFETCH_PAIRS pairs ahead (the next
+    // pair to ask for is `pf`; none when switched off).
+    let mut pf = if PREFETCH_OFF.load(Ordering::Relaxed) {
+        n
+    } else {
+        0
+    };
     let mut k = 0;
     while k < n {
         let batch = (lanes && k + 4 <= n).then(|| pair_batch::<R, S, T, D>(c, &ch, k));
         let width = if batch.is_some() { 4 } else { 1 };
+        while pf < (k + width + PREFETCH_PAIRS).min(n) {
+            let j = ch.ij[pf][1] as usize;
+            prefetch(&c.pos[j]);
+            if torques {
+                prefetch(&c.rot[j]);
+            }
+            pf += 1;
+        }
         for l in 0..width {
             let kk = k + l;
             let [i, j] = ch.ij[kk];

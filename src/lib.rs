@@ -13,6 +13,7 @@ pub mod lanes;
 pub mod ledger;
 pub mod material;
 pub mod neighbors;
+pub mod prefetch;
 pub mod sample;
 pub mod team;
 pub mod walls;

@@ -1,7 +1,9 @@
 //! The pair kernel's four-lane batch path must give the bits of its scalar path: each
 //! lane does the scalar operations in the same order, and a lane that makes, breaks or
 //! limits a contact is handed to the scalar code. Checked on a kicked cake, where all
-//! of these happen, for several effect sets (each its own monomorphised kernel).
+//! of these happen, for several effect sets (each its own monomorphised kernel). The
+//! scalar runs also go without the kernel's prefetch of grain j ([`dustcal::prefetch`]),
+//! so the comparison covers that hint too.
 
 mod common;
 
@@ -21,6 +23,7 @@ struct Outcome {
 
 fn run(fx: Effects, scalar: bool) -> Outcome {
     dustcal::kernel::force_scalar_pairs(scalar);
+    dustcal::kernel::prefetch_j_grains(!scalar);
     let mut sim = common::bam_simulation(1200, 5, fx);
     if fx.glue.is_some() {
         // A glued plate just below the lowest grain: pairs within 8 r of it have κ > 1.
@@ -41,6 +44,7 @@ fn run(fx: Effects, scalar: bool) -> Outcome {
         active += sim.last_tally.active;
     }
     dustcal::kernel::force_scalar_pairs(false);
+    dustcal::kernel::prefetch_j_grains(true);
     let bits = [&sim.pos, &sim.vel, &sim.omega]
         .iter()
         .flat_map(|v| v.iter().flat_map(|x| x.iter().map(|c| c.to_bits())))
