@@ -180,8 +180,8 @@ static SCALAR_ONLY: AtomicBool = AtomicBool::new(false);
 /// Set by [`prefetch_j_grains`]`(false)`.
 static PREFETCH_OFF: AtomicBool = AtomicBool::new(false);
 
-/// How many pairs ahead of the one being evaluated grain j's data is asked for: 16 gave
-/// +14–16 % at 200,000 grains on one thread, 32 the same, 64 less
+/// How many pairs ahead of the one being evaluated grain j's data is asked for: at
+/// 200,000 grains on one thread, 16 and 32 gave +8–16 % (two windows), 64 less
 /// (`docs/performance.md`, session 11).
 const PREFETCH_PAIRS: usize = 16;
 
