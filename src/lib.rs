@@ -18,6 +18,7 @@ pub mod sample;
 pub mod team;
 pub mod walls;
 
+pub mod calibrate;
 pub mod experiment;
 pub mod sweep;
 
@@ -26,6 +27,8 @@ pub mod heap;
 pub mod io;
 pub mod observe;
 pub mod output;
+pub mod overrides;
 pub mod parallel;
+pub mod progress;
 pub mod run;
 pub mod scene;

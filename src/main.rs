@@ -75,6 +75,33 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// The whole path in one command: samples, sweeps, fits, material table, SPH comparison
+    /// of the shear models and the report (DIR/REPORT.md). Resumes where it stopped.
+    #[command(
+        after_help = "Examples:\n  dustcal calibrate                      # profile smoke (minutes) into out/smoke\n  dustcal calibrate --profile quick --out reports/quick\n  dustcal calibrate --profile profiles/my.toml --out out/my"
+    )]
+    Calibrate {
+        /// A profile of profiles/ (smoke, ci, quick, standard, paper) or a profile file.
+        #[arg(long, default_value = "smoke")]
+        profile: String,
+        /// Output directory (default: out/<profile>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs side by side (default: the profile's; 0 = one per core).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+        #[command(flatten)]
+        ckpt: CheckpointArgs,
+    },
+    /// Write DIR/REPORT.md and its figures (SVG, PNG and CSV under DIR/figures) from a
+    /// calibration directory.
+    Report {
+        /// A directory written by `dustcal calibrate`.
+        dir: PathBuf,
+    },
     /// Fit a strength table (power law, exponential or Güttler) with uncertainties.
     Fit(dustcal_calibration::cli::FitArgs),
     /// Write a material table (T, S, Σ on a φ grid) for the SPH solver.
@@ -155,6 +182,13 @@ struct SphCommand {
     /// Worker threads (results are identical for any count).
     #[arg(long)]
     threads: Option<usize>,
+    /// Material table (CSV or JSON from `dustcal calibrate` or `dustcal table`); overrides
+    /// the scene's `[material] table`.
+    #[arg(long, value_name = "TABLE")]
+    table: Option<PathBuf>,
+    /// Use the table even outside the φ range it was measured over (clamped at its ends).
+    #[arg(long)]
+    allow_extrapolation: bool,
     /// Checkpoints every --checkpoint-every seconds, --resume, --fresh (docs/checkpoints.md).
     #[command(flatten)]
     ckpt: dustcal_sph::cli::CheckpointFlags,
@@ -170,7 +204,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     if matches!(
         cli.command,
-        Command::Run { .. } | Command::Sweep { .. } | Command::Sph(SphCommand { sub: None, .. })
+        Command::Run { .. }
+            | Command::Sweep { .. }
+            | Command::Calibrate { .. }
+            | Command::Sph(SphCommand { sub: None, .. })
     ) && let Err(e) = dustcal::checkpoint::install_interrupt_handler()
     {
         // Only the grain runs and the SPH scene runs check the flag; every other command
@@ -219,6 +256,23 @@ fn main() -> ExitCode {
         Command::PhiNc { file, out, quiet } => {
             dustcal::generate::run_phi_nc(&file, &out, quiet).map_err(anyhow::Error::from)
         }
+        Command::Calibrate {
+            profile,
+            out,
+            threads,
+            quiet,
+            ckpt,
+        } => run_calibrate(profile, out, threads, quiet, ckpt.policy()),
+        Command::Report { dir } => dustcal_report::write_report(&dir)
+            .map(|r| {
+                println!(
+                    "wrote {} ({} figures, {} left out)",
+                    dir.join("REPORT.md").display(),
+                    r.drawn,
+                    r.skipped
+                )
+            })
+            .map_err(anyhow::Error::from),
         Command::Fit(args) => dustcal_calibration::cli::run_fit(&args),
         Command::Table(args) => dustcal_calibration::cli::run_table(&args),
         Command::Sph(SphCommand {
@@ -232,6 +286,8 @@ fn main() -> ExitCode {
             model,
             dx,
             threads,
+            table,
+            allow_extrapolation,
             ckpt,
         }) => dustcal_sph::cli::run_scene_with(
             dustcal_sph::cli::SphArgs {
@@ -240,6 +296,8 @@ fn main() -> ExitCode {
                 model,
                 dx,
                 threads,
+                table,
+                allow_extrapolation,
                 ckpt,
             },
             dustcal::checkpoint::interrupted,
@@ -340,7 +398,7 @@ fn run_sweep(
     let opts = dustcal::sweep::SweepOptions {
         threads,
         quiet,
-        max_new_runs: None,
+        ..Default::default()
     };
     let r = dustcal::sweep::run_sweep_with(&file, out, &opts, checkpoint)?;
     println!(
@@ -373,5 +431,43 @@ fn run_sweep(
             "{} run(s) failed (see their error.txt); rerun the sweep to retry them",
             r.failed.len()
         )
+    }
+}
+
+fn run_calibrate(
+    profile: String,
+    out: Option<PathBuf>,
+    threads: Option<usize>,
+    quiet: bool,
+    checkpoint: dustcal::checkpoint::Policy,
+) -> anyhow::Result<()> {
+    let out = out.unwrap_or_else(|| dustcal::calibrate::default_out(&profile));
+    let opts = dustcal::calibrate::CalibrateOptions {
+        profile,
+        out: out.clone(),
+        threads,
+        quiet,
+        checkpoint,
+        command: format!(
+            "dustcal {}",
+            std::env::args().skip(1).collect::<Vec<_>>().join(" ")
+        ),
+    };
+    match dustcal::calibrate::calibrate(&opts)? {
+        dustcal::calibrate::Finish::Done { report, warnings } => {
+            println!("report: {}", report.display());
+            if warnings > 0 {
+                println!(
+                    "{warnings} warning(s): see the Warnings section of the report ({})",
+                    out.join("warnings.csv").display()
+                );
+            }
+            Ok(())
+        }
+        dustcal::calibrate::Finish::Interrupted(msg) => Err(Interrupted(format!(
+            "{msg}; continue with `dustcal {}`",
+            std::env::args().skip(1).collect::<Vec<_>>().join(" ")
+        ))
+        .into()),
     }
 }

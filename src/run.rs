@@ -512,10 +512,27 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
             ),
         )?;
     }
+    // What made the run, beside its result (a sweep reruns a run whose scene changed).
+    if let Some(text) = resolved_scene_text(scene) {
+        crate::io::atomic::write_atomic(&out.join(SCENE_FILE), text.as_bytes()).map_err(|e| {
+            RunError::Io {
+                path: out.join(SCENE_FILE),
+                source: e,
+            }
+        })?;
+    }
     // Written last: its presence means the run is done (sweeps skip it).
     summary.write(&out.join("summary.json"))?;
     ck.remove()?;
     Ok(summary)
+}
+
+/// The resolved scene of a finished run, written beside its `summary.json`.
+pub const SCENE_FILE: &str = "scene.toml";
+
+/// The scene as TOML, every default filled in (what [`SCENE_FILE`] holds).
+pub fn resolved_scene_text(scene: &Scene) -> Option<String> {
+    toml::to_string(scene).ok()
 }
 
 /// Steps between progress-bar updates.

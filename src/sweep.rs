@@ -11,12 +11,13 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Deserialize;
 use serde_json::Value;
 
 use crate::error::{InputError, RunError};
 use crate::io::atomic::write_atomic;
+use crate::overrides::{apply, set_path};
+use crate::progress::{Mode, Progress, short_duration};
 use crate::scene::{Experiment, Scene};
 
 /// `[sweep]`.
@@ -54,6 +55,33 @@ pub struct Profile {
     /// Dotted-path overrides of the runs of one variant: `[profiles.NAME.variant_set.VARIANT]`.
     #[serde(default)]
     pub variant_set: BTreeMap<String, toml::Table>,
+    /// Keep only these methods (names of `[[methods]]`; default: all).
+    #[serde(default)]
+    pub methods: Option<Vec<String>>,
+    /// Keep only the points with these nominal φ labels (default: all).
+    #[serde(default)]
+    pub points: Option<Vec<f64>>,
+    /// Keep only these variants (names of `[[variants]]`; default: all).
+    #[serde(default)]
+    pub variants: Option<Vec<String>>,
+}
+
+impl Profile {
+    fn keeps_method(&self, name: &str) -> bool {
+        self.methods
+            .as_ref()
+            .is_none_or(|m| m.iter().any(|k| k == name))
+    }
+    fn keeps_point(&self, phi: f64) -> bool {
+        self.points
+            .as_ref()
+            .is_none_or(|p| p.iter().any(|&k| (k - phi).abs() < 1e-9))
+    }
+    fn keeps_variant(&self, name: &str) -> bool {
+        self.variants
+            .as_ref()
+            .is_none_or(|v| v.iter().any(|k| k == name))
+    }
 }
 
 /// One target φ of a method.
@@ -130,6 +158,12 @@ pub struct SweepOptions {
     pub quiet: bool,
     /// Stop after starting this many new runs (tests use it to stand in for a Ctrl-C).
     pub max_new_runs: Option<usize>,
+    /// Label of the progress lines (default: the sweep's name).
+    pub label: Option<String>,
+    /// Expected wall seconds of the sweep before a run finished (the first ETA).
+    pub prior_s: Option<f64>,
+    /// Expected wall seconds of the work after this sweep (an overall ETA in each line).
+    pub after_s: Option<f64>,
 }
 
 /// What a sweep did.
@@ -142,31 +176,6 @@ pub struct SweepReport {
     /// Runs stopped by Ctrl-C / SIGTERM with a checkpoint (the next sweep resumes them).
     pub interrupted: Vec<PathBuf>,
     pub tables: Vec<PathBuf>,
-}
-
-fn set_path(t: &mut toml::Table, path: &str, v: toml::Value) -> Result<(), InputError> {
-    let mut parts = path.split('.').peekable();
-    let mut cur = t;
-    while let Some(k) = parts.next() {
-        if parts.peek().is_none() {
-            cur.insert(k.to_string(), v);
-            return Ok(());
-        }
-        let e = cur
-            .entry(k.to_string())
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        cur = e.as_table_mut().ok_or_else(|| {
-            InputError::invalid(format!("set.{path}"), format!("`{k}` is not a table"))
-        })?;
-    }
-    Err(InputError::invalid("set", "empty key"))
-}
-
-fn apply(t: &mut toml::Table, set: &toml::Table) -> Result<(), InputError> {
-    for (k, v) in set {
-        set_path(t, k, v.clone())?;
-    }
-    Ok(())
 }
 
 /// A filesystem-safe name.
@@ -237,6 +246,39 @@ impl SweepFile {
                     "names no [[variants]] entry",
                 ));
             }
+            if let Some(k) = p
+                .methods
+                .iter()
+                .flatten()
+                .find(|k| !s.methods.iter().any(|m| &m.name == *k))
+            {
+                return Err(InputError::invalid(
+                    format!("profiles.{name}.methods"),
+                    format!("\"{k}\" names no [[methods]] entry"),
+                ));
+            }
+            if let Some(k) = p
+                .variants
+                .iter()
+                .flatten()
+                .find(|k| !vs.iter().any(|v| &v.name == *k))
+            {
+                return Err(InputError::invalid(
+                    format!("profiles.{name}.variants"),
+                    format!("\"{k}\" names no [[variants]] entry"),
+                ));
+            }
+            if let Some(x) = p.points.iter().flatten().find(|&&x| {
+                !s.methods
+                    .iter()
+                    .filter(|m| p.keeps_method(&m.name))
+                    .any(|m| m.points.iter().any(|q| (q.phi - x).abs() < 1e-9))
+            }) {
+                return Err(InputError::invalid(
+                    format!("profiles.{name}.points"),
+                    format!("{x} is the φ label of no point of the kept methods"),
+                ));
+            }
         }
         if s.base.contains_key("scene") {
             return Err(InputError::invalid(
@@ -244,8 +286,19 @@ impl SweepFile {
                 "the sweep sets each run's [scene] (name and seed): remove it",
             ));
         }
-        s.runs()?;
+        s.check_runs()?;
         Ok(s)
+    }
+
+    /// Every run of the selected profile validates, and there is at least one.
+    fn check_runs(&self) -> Result<(), InputError> {
+        if self.runs()?.is_empty() {
+            return Err(InputError::invalid(
+                format!("profiles.{}", self.sweep.profile.as_deref().unwrap_or("-")),
+                "the profile keeps no run: its methods, points or variants select nothing",
+            ));
+        }
+        Ok(())
     }
 
     /// Selects the profile (None: the file's `[sweep] profile`, if any).
@@ -262,7 +315,7 @@ impl SweepFile {
             }
             self.sweep.profile = Some(n.to_string());
         }
-        self.runs()?;
+        self.check_runs()?;
         Ok(self)
     }
 
@@ -294,9 +347,13 @@ impl SweepFile {
             .seeds
             .clone()
             .unwrap_or_else(|| self.sweep.seeds.clone());
-        for m in &self.methods {
-            for p in &m.points {
-                for v in self.variants() {
+        for m in self.methods.iter().filter(|m| prof.keeps_method(&m.name)) {
+            for p in m.points.iter().filter(|p| prof.keeps_point(p.phi)) {
+                for v in self
+                    .variants()
+                    .into_iter()
+                    .filter(|v| prof.keeps_variant(&v.name))
+                {
                     for &seed in &seeds {
                         let label = format!("{:.3}", p.phi);
                         let name = format!("{}/{}/phi{}/s{}", m.name, v.name, label, seed);
@@ -357,7 +414,8 @@ impl SweepFile {
         Ok(out)
     }
 
-    fn kind(&self) -> &'static str {
+    /// `tensile`, `shear`, `compression` (or `other`): the experiment of its runs.
+    pub fn kind(&self) -> &'static str {
         match self
             .runs()
             .ok()
@@ -371,12 +429,19 @@ impl SweepFile {
     }
 }
 
-/// Whether a run is done: its summary exists and parses.
-fn done(dir: &Path) -> bool {
-    std::fs::read(dir.join("summary.json"))
+/// Whether a run is done: its summary exists and parses, and the resolved scene written
+/// beside it (if any: runs of older builds have none) is the scene the sweep asks for now. A
+/// run whose scene changed (an edited sweep file) is run again.
+fn done(dir: &Path, scene: &Scene) -> bool {
+    let finished = std::fs::read(dir.join("summary.json"))
         .ok()
         .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
-        .is_some()
+        .is_some();
+    finished
+        && match std::fs::read_to_string(dir.join(crate::run::SCENE_FILE)) {
+            Ok(t) => Some(t) == crate::run::resolved_scene_text(scene),
+            Err(_) => true,
+        }
 }
 
 /// Runs (or resumes) a sweep into `out` and writes its tables (checkpoints every 5
@@ -397,45 +462,96 @@ pub fn run_sweep_with(
     opts: &SweepOptions,
     checkpoint: crate::checkpoint::Policy,
 ) -> Result<SweepReport, RunError> {
+    let mut r = run_sweeps(
+        &[SweepJob {
+            file,
+            out: out.to_path_buf(),
+            label: file.sweep.name.clone(),
+        }],
+        opts,
+        checkpoint,
+    )?;
+    Ok(r.remove(0))
+}
+
+/// One sweep of [`run_sweeps`]: its file, output directory and name in progress lines.
+pub struct SweepJob<'a> {
+    pub file: &'a SweepFile,
+    pub out: PathBuf,
+    pub label: String,
+}
+
+/// Runs (or resumes) several sweeps from one queue of runs, so that the workers stay busy
+/// across the end of one sweep and the start of the next; then writes each sweep's tables
+/// and `sweep.json`. The workers take `opts.threads` (default: the first file's `threads`;
+/// 0 = one per core).
+pub fn run_sweeps(
+    jobs: &[SweepJob<'_>],
+    opts: &SweepOptions,
+    checkpoint: crate::checkpoint::Policy,
+) -> Result<Vec<SweepReport>, RunError> {
     let io = |p: &Path, e: std::io::Error| RunError::Io {
         path: p.to_path_buf(),
         source: e,
     };
-    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
-    // One sweep at a time in `out`; each run also locks its own directory (run_scene_with).
-    let _lock = dustcal_persist::RunLock::acquire(out)
-        .map_err(|e| InputError::invalid("--out", e.to_string()))?;
-    let runs = file.runs()?;
-    let todo: Vec<&RunSpec> = runs.iter().filter(|r| !done(&out.join(&r.dir))).collect();
-    let skipped = runs.len() - todo.len();
-    let todo: Vec<&RunSpec> = match opts.max_new_runs {
-        Some(k) => todo.into_iter().take(k).collect(),
-        None => todo,
-    };
+    // One process at a time in each sweep directory; each run also locks its own.
+    let mut locks = Vec::new();
+    let mut all_runs = Vec::new();
+    for j in jobs {
+        std::fs::create_dir_all(&j.out).map_err(|e| io(&j.out, e))?;
+        locks.push(
+            dustcal_persist::RunLock::acquire(&j.out)
+                .map_err(|e| InputError::invalid("--out", e.to_string()))?,
+        );
+        all_runs.push(j.file.runs()?);
+    }
+    // The queue: every unfinished run, sweep after sweep, each tagged with its sweep.
+    let mut todo: Vec<(usize, &RunSpec)> = Vec::new();
+    let mut skipped = vec![0usize; jobs.len()];
+    for (k, (j, runs)) in jobs.iter().zip(&all_runs).enumerate() {
+        for r in runs {
+            if done(&j.out.join(&r.dir), &r.scene) {
+                skipped[k] += 1;
+            } else {
+                todo.push((k, r));
+            }
+        }
+    }
+    if let Some(n) = opts.max_new_runs {
+        todo.truncate(n);
+    }
+    let total: usize = all_runs.iter().map(Vec::len).sum();
+    let skipped_all: usize = skipped.iter().sum();
     // Runs side by side (0 = as many as the global pool has threads, one per core).
-    let threads = match opts.threads.unwrap_or(file.sweep.threads) {
+    let threads = match opts
+        .threads
+        .unwrap_or_else(|| jobs.first().map_or(0, |j| j.file.sweep.threads))
+    {
         0 => rayon::current_num_threads(),
         n => n,
     };
-    let pb = if opts.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(runs.len() as u64)
-    };
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{msg} [{bar:40}] {pos}/{len} runs, {elapsed} elapsed, ETA {eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let label = opts.label.clone().unwrap_or_else(|| {
+        jobs.iter()
+            .map(|j| j.label.as_str())
+            .collect::<Vec<_>>()
+            .join(" + ")
+    });
+    let pb = Progress::new(
+        label,
+        total as u64,
+        skipped_all as u64,
+        Mode::auto(opts.quiet),
     );
-    pb.set_message(file.sweep.name.clone());
-    pb.set_position(skipped as u64);
-    pb.reset_eta();
+    pb.set_prior(opts.prior_s);
+    pb.set_after(opts.after_s);
+    pb.line(&format!(
+        "{} runs to do, {skipped_all} already done, {threads} side by side",
+        todo.len()
+    ));
     let t0 = Instant::now();
-    let ran = AtomicUsize::new(0);
-    let failed = std::sync::Mutex::new(Vec::new());
-    let interrupted = std::sync::Mutex::new(Vec::new());
+    let ran: Vec<AtomicUsize> = jobs.iter().map(|_| AtomicUsize::new(0)).collect();
+    let failed = std::sync::Mutex::new(vec![Vec::new(); jobs.len()]);
+    let interrupted = std::sync::Mutex::new(vec![Vec::new(); jobs.len()]);
     let run_opts = crate::run::RunOptions {
         quiet: true,
         checkpoint,
@@ -445,14 +561,14 @@ pub fn run_sweep_with(
     };
     // Runs in flight now and at most (`runs_in_flight_max` in sweep.json).
     let (in_flight, in_flight_max) = (AtomicUsize::new(0), AtomicUsize::new(0));
-    let run_one = |r: &RunSpec| {
+    let run_one = |k: usize, r: &RunSpec| {
         if crate::checkpoint::interrupted() {
             // Ctrl-C: start nothing new; the runs in flight write their checkpoints.
             return;
         }
         let now = in_flight.fetch_add(1, Ordering::SeqCst) + 1;
         in_flight_max.fetch_max(now, Ordering::SeqCst);
-        let dir = out.join(&r.dir);
+        let dir = jobs[k].out.join(&r.dir);
         // Each run single-threaded: the engine's sums do not depend on the thread count.
         let result = crate::parallel::pool_of(1, "sweep.threads")
             .map_err(|e| e.to_string())
@@ -467,79 +583,92 @@ pub fn run_sweep_with(
             });
         match result {
             Ok(true) => {
-                ran.fetch_add(1, Ordering::Relaxed);
+                ran[k].fetch_add(1, Ordering::Relaxed);
             }
             Ok(false) => {
-                interrupted
-                    .lock()
-                    .expect("no poisoned lock")
-                    .push(r.dir.clone());
+                interrupted.lock().expect("no poisoned lock")[k].push(r.dir.clone());
             }
             Err(e) => {
                 let _ = std::fs::create_dir_all(&dir);
                 let _ = write_atomic(&dir.join("error.txt"), e.as_bytes());
-                failed
-                    .lock()
-                    .expect("no poisoned lock")
-                    .push((r.dir.clone(), e));
+                failed.lock().expect("no poisoned lock")[k].push((r.dir.clone(), e));
             }
         }
         in_flight.fetch_sub(1, Ordering::SeqCst);
-        pb.inc(1);
+        let wall = std::fs::read(dir.join("summary.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
+            .map(|v| num(&v, "wall_seconds"));
+        let name = format!("{}/{}", jobs[k].label, r.dir.display());
+        pb.inc(&match wall {
+            Some(w) => format!("{name} done in {}", short_duration(w)),
+            None => format!("{name} stopped"),
+        });
     };
     // Each run on a plain thread with a one-thread pool of its own. (A rayon worker that
     // waits for a nested pool steals further runs meanwhile: with `threads = 1` three runs
     // were in flight at once, and their wall times overlapped.)
     let next = AtomicUsize::new(0);
-    std::thread::scope(|s| -> Result<(), RunError> {
-        for w in 0..threads.min(todo.len()) {
-            std::thread::Builder::new()
-                .name(format!("sweep-{w}"))
-                .spawn_scoped(s, || {
-                    while let Some(r) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
-                        run_one(r);
-                    }
-                })
-                .map_err(|e| {
-                    InputError::invalid(
-                        "sweep.threads",
-                        format!("cannot start {threads} run threads ({e}): use fewer"),
-                    )
-                })?;
-        }
-        Ok(())
+    crate::progress::with_heartbeat(&pb, std::time::Duration::from_secs(60), || {
+        std::thread::scope(|s| -> Result<(), RunError> {
+            for w in 0..threads.min(todo.len()) {
+                std::thread::Builder::new()
+                    .name(format!("sweep-{w}"))
+                    .spawn_scoped(s, || {
+                        while let Some(&(k, r)) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+                            run_one(k, r);
+                        }
+                    })
+                    .map_err(|e| {
+                        InputError::invalid(
+                            "sweep.threads",
+                            format!("cannot start {threads} run threads ({e}): use fewer"),
+                        )
+                    })?;
+            }
+            Ok(())
+        })
     })?;
-    pb.finish_and_clear();
+    pb.finish("");
     let mut failed = failed.into_inner().expect("no poisoned lock");
-    failed.sort();
     let mut interrupted = interrupted.into_inner().expect("no poisoned lock");
-    interrupted.sort();
-    let tables = write_tables(file, &runs, out)?;
-    let log = serde_json::json!({
-        "sweep": file.sweep.name,
-        "profile": file.sweep.profile,
-        "runs_total": runs.len(),
-        "runs_skipped_done": skipped,
-        "runs_ran": ran.load(Ordering::Relaxed),
-        "runs_failed": failed.iter().map(|(d, e)| serde_json::json!({"dir": d, "error": e})).collect::<Vec<_>>(),
-        "runs_interrupted": interrupted,
-        "wall_seconds": t0.elapsed().as_secs_f64(),
-        "threads": threads,
-        "runs_in_flight_max": in_flight_max.load(Ordering::SeqCst),
-    });
-    write_atomic(
-        &out.join("sweep.json"),
-        serde_json::to_string_pretty(&log).expect("json").as_bytes(),
-    )
-    .map_err(|e| io(&out.join("sweep.json"), e))?;
-    Ok(SweepReport {
-        total: runs.len(),
-        skipped,
-        ran: ran.load(Ordering::Relaxed),
-        failed,
-        interrupted,
-        tables,
-    })
+    let mut reports = Vec::new();
+    for (k, j) in jobs.iter().enumerate() {
+        let runs = &all_runs[k];
+        let mut f = std::mem::take(&mut failed[k]);
+        f.sort();
+        let mut it = std::mem::take(&mut interrupted[k]);
+        it.sort();
+        let tables = write_tables(j.file, runs, &j.out)?;
+        let log = serde_json::json!({
+            "sweep": j.file.sweep.name,
+            "profile": j.file.sweep.profile,
+            "runs_total": runs.len(),
+            "runs_skipped_done": skipped[k],
+            "runs_ran": ran[k].load(Ordering::Relaxed),
+            "runs_failed": f.iter().map(|(d, e)| serde_json::json!({"dir": d, "error": e})).collect::<Vec<_>>(),
+            "runs_interrupted": it,
+            "wall_seconds": t0.elapsed().as_secs_f64(),
+            "sweeps_in_queue": jobs.len(),
+            "threads": threads,
+            "runs_in_flight_max": in_flight_max.load(Ordering::SeqCst),
+        });
+        write_atomic(
+            &j.out.join("sweep.json"),
+            serde_json::to_string_pretty(&log).expect("json").as_bytes(),
+        )
+        .map_err(|e| io(&j.out.join("sweep.json"), e))?;
+        reports.push(SweepReport {
+            total: runs.len(),
+            skipped: skipped[k],
+            ran: ran[k].load(Ordering::Relaxed),
+            failed: f,
+            interrupted: it,
+            tables,
+        });
+    }
+    drop(locks);
+    Ok(reports)
 }
 
 /// Mean, sample standard deviation (0 for one value) and count of the finite values.

@@ -193,7 +193,7 @@ fn original_mode_bam_cut_like_the_fixture_matches_it() {
     let m = silicate();
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../shared/fixtures/original-bam2-765.dat"
+        "/tests/fixtures/original-bam2-765.dat"
     );
     let (f, _) = dustcal::io::original::import_original(std::path::Path::new(path), Some(&m))
         .expect("the fixture imports");

@@ -13,7 +13,7 @@ use proptest::prelude::*;
 
 const FIXTURE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../shared/fixtures/original-bam2-765.dat"
+    "/tests/fixtures/original-bam2-765.dat"
 );
 
 fn tmpdir(tag: &str) -> PathBuf {

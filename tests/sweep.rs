@@ -62,6 +62,7 @@ fn resumed_sweep_gives_the_same_tables() {
             quiet: true,
             max_new_runs: Some(1),
             threads: Some(1),
+            ..Default::default()
         },
     )
     .unwrap();

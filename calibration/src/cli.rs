@@ -71,8 +71,11 @@ pub struct FitControl {
     #[arg(long)]
     pub variant: Option<String>,
     /// Ordinary least squares (ignore strength_std_Pa).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "relative")]
     pub unweighted: bool,
+    /// Weight every row by runs/strength² (equal relative errors; ignore strength_std_Pa).
+    #[arg(long)]
+    pub relative: bool,
     /// Trust strength_std_Pa as absolute: do not rescale the covariance by the reduced chi².
     #[arg(long, conflicts_with = "unweighted")]
     pub absolute_sigma: bool,
@@ -100,6 +103,8 @@ impl FitControl {
             },
             weighting: if self.unweighted {
                 Weighting::Unweighted
+            } else if self.relative {
+                Weighting::Relative
             } else {
                 Weighting::Auto
             },

@@ -117,6 +117,11 @@ pub struct ColumnProvenance {
     pub fit: Option<FitRecord>,
     /// The law, when `method` is `published`.
     pub law: Option<String>,
+    /// Smallest and largest φ of the data behind the column (a fit's points or the raw
+    /// rows); `None` for a published law. Outside it the column is extrapolated, and the
+    /// SPH solver refuses to use it there unless asked to.
+    #[serde(default)]
+    pub phi_measured: Option<[f64; 2]>,
 }
 
 /// Provenance of a material table.
@@ -451,6 +456,12 @@ impl MaterialTable {
                         runs: f.runs,
                         fit: Some(f.into()),
                         law: None,
+                        phi_measured: f.residuals.iter().map(|r| r.phi).fold(None, |acc, p| {
+                            Some(match acc {
+                                None => [p, p],
+                                Some([a, b]) => [f64::min(a, p), f64::max(b, p)],
+                            })
+                        }),
                     };
                     (v, e, col)
                 }
@@ -487,6 +498,7 @@ impl MaterialTable {
                         runs: t.total_runs(),
                         fit: None,
                         law: None,
+                        phi_measured: Some([xs[0], xs[xs.len() - 1]]),
                     };
                     (v, e, col)
                 }
@@ -509,6 +521,7 @@ impl MaterialTable {
                         runs: 0,
                         fit: None,
                         law: Some(law.name().into()),
+                        phi_measured: None,
                     };
                     (v, vec![0.0; phi_grid.len()], col)
                 }

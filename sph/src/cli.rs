@@ -77,6 +77,13 @@ pub struct SphArgs {
     /// Worker threads (default: rayon's choice; results are identical for any count).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Material table (CSV or JSON from `dustcal calibrate` or `dustcal table`); overrides
+    /// the scene's `[material] table`.
+    #[arg(long, value_name = "TABLE")]
+    pub table: Option<PathBuf>,
+    /// Use the table even outside the φ range it was measured over (clamped at its ends).
+    #[arg(long)]
+    pub allow_extrapolation: bool,
     /// Checkpoints and --resume.
     #[command(flatten)]
     pub ckpt: CheckpointFlags,
@@ -100,18 +107,41 @@ pub struct CompareArgs {
     /// Worker threads.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Material table (CSV or JSON from `dustcal calibrate` or `dustcal table`); overrides
+    /// the scene's `[material] table`.
+    #[arg(long, value_name = "TABLE")]
+    pub table: Option<PathBuf>,
+    /// Use the table even outside the φ range it was measured over (clamped at its ends).
+    #[arg(long)]
+    pub allow_extrapolation: bool,
 }
 
-fn load(path: &Path, model: Option<&str>, dx: Option<f64>) -> anyhow::Result<Scene> {
+/// Overrides of a scene from the command line.
+#[derive(Debug, Clone, Default)]
+pub struct SceneOverrides {
+    pub model: Option<String>,
+    pub dx: Option<f64>,
+    pub table: Option<PathBuf>,
+    pub allow_extrapolation: bool,
+}
+
+/// Reads a scene and applies the command line's overrides.
+pub fn load(path: &Path, o: &SceneOverrides) -> anyhow::Result<Scene> {
     let mut sc = Scene::read(path)?;
-    if let Some(m) = model {
+    if let Some(m) = &o.model {
         if ShearModel::parse(m).is_none() {
             bail!("--model {m}: unknown shear model; use A, B, C or D");
         }
         sc.shear_model = m.to_string();
     }
-    if let Some(dx) = dx {
+    if let Some(dx) = o.dx {
         sc.numerics.dx_m = dx;
+    }
+    if let Some(t) = &o.table {
+        sc.material.table = Some(t.clone());
+    }
+    if o.allow_extrapolation {
+        sc.material.allow_extrapolation = true;
     }
     sc.validate()?;
     Ok(sc)
@@ -153,7 +183,15 @@ pub fn run_scene(args: SphArgs) -> anyhow::Result<()> {
 /// (`--resume` continues it, `--fresh` discards it); the checkpoint is removed once
 /// `summary.json` is written.
 pub fn run_scene_with(args: SphArgs, interrupted: fn() -> bool) -> anyhow::Result<()> {
-    let sc = load(&args.scene, args.model.as_deref(), args.dx)?;
+    let sc = load(
+        &args.scene,
+        &SceneOverrides {
+            model: args.model.clone(),
+            dx: args.dx,
+            table: args.table.clone(),
+            allow_extrapolation: args.allow_extrapolation,
+        },
+    )?;
     for w in sc.material(initial_phi(&sc)).map(|(_, w)| w)? {
         eprintln!("warning: {w}");
     }
@@ -216,7 +254,8 @@ pub fn run_scene_with(args: SphArgs, interrupted: fn() -> bool) -> anyhow::Resul
     Ok(())
 }
 
-fn initial_phi(sc: &Scene) -> f64 {
+/// The filling factor a scene starts from (the K0-versus-Σ check is made there).
+pub fn initial_phi(sc: &Scene) -> f64 {
     use crate::scene::SceneKind::*;
     match sc.kind {
         DieCompaction => sc.die.clone().unwrap_or_default().phi0,
@@ -247,13 +286,27 @@ pub fn run_compare(args: CompareArgs) -> anyhow::Result<()> {
         bail!("--models: give at least one of A,B,C,D");
     }
     // No checkpoints here (docs/checkpoints.md): an interrupted comparison is rerun whole.
-    let _lock = RunLock::acquire(&args.out)?;
-    let mut names = Vec::new();
-    let mut per_model: Vec<Vec<(String, f64)>> = Vec::new();
+    // Every model and its scene are checked before anything runs.
+    let mut scenes = Vec::new();
     for m in &args.models {
         let model = ShearModel::parse(m)
             .with_context(|| format!("--models: \"{m}\" is unknown; use A, B, C or D"))?;
-        let sc = load(&args.scene, Some(model.name()), args.dx)?;
+        let sc = load(
+            &args.scene,
+            &SceneOverrides {
+                model: Some(model.name().into()),
+                dx: args.dx,
+                table: args.table.clone(),
+                allow_extrapolation: args.allow_extrapolation,
+            },
+        )?;
+        sc.material(initial_phi(&sc))?;
+        scenes.push((model, sc));
+    }
+    let _lock = RunLock::acquire(&args.out)?;
+    let mut names = Vec::new();
+    let mut per_model: Vec<Vec<(String, f64)>> = Vec::new();
+    for (model, sc) in scenes {
         let dir = args.out.join(model.name());
         let res = with_threads(args.threads, || Ok(run(&sc, Some(&dir))?)).with_context(|| {
             format!(

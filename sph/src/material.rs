@@ -132,6 +132,41 @@ impl StrengthModel {
     }
 }
 
+/// Whether the columns of `table` that `model` reads were measured over the filling factors
+/// `span` = (min, max) a scene sets up: A reads no column, B and C the shear column, D all
+/// three. Errors name the column, its measured range and the span. A column without a
+/// measured range (a published law) always passes; 0.005 of slack allows for rounding.
+pub fn table_coverage(
+    table: &MaterialTable,
+    model: ShearModel,
+    span: (f64, f64),
+) -> Result<(), String> {
+    use dustcal_calibration::table::Quantity;
+    let used: &[Quantity] = match model {
+        ShearModel::A => &[],
+        ShearModel::B | ShearModel::C => &[Quantity::Shear],
+        ShearModel::D => &Quantity::ALL,
+    };
+    const SLACK: f64 = 0.005;
+    for q in used {
+        let Some(col) = table.provenance.columns.iter().find(|c| c.quantity == *q) else {
+            continue;
+        };
+        if let Some([lo, hi]) = col.phi_measured
+            && (span.0 < lo - SLACK || span.1 > hi + SLACK)
+        {
+            return Err(format!(
+                "the scene spans φ {:.3}–{:.3} but the {} column was measured over φ {lo:.3}–{hi:.3} only (model {} reads it)",
+                span.0,
+                span.1,
+                q.name(),
+                model.name()
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Read a material table of the calibration crate (`MaterialTable::read`, CSV or JSON).
 pub fn load_table(path: &std::path::Path) -> Result<MaterialTable, String> {
     MaterialTable::read(path).map_err(|e| e.to_string())

@@ -64,6 +64,9 @@ pub struct MaterialSpec {
     pub sigma_cap_pa: f64,
     /// Material table (CSV or JSON from the calibration stage); published laws if absent.
     pub table: Option<PathBuf>,
+    /// Use the table even where the scene's φ lies outside the φ range its columns were
+    /// measured over (the table is then clamped at its ends); refused by default.
+    pub allow_extrapolation: bool,
     /// K0-versus-Σ check.
     pub k0_check: CheckMode,
     /// Strain within which the elastic line must meet Σ.
@@ -81,6 +84,7 @@ impl Default for MaterialSpec {
             k_mode: KMode::Continuous,
             sigma_cap_pa: 1e7,
             table: None,
+            allow_extrapolation: false,
             k0_check: CheckMode::Warn,
             k0_check_strain: 0.02,
         }
@@ -617,6 +621,37 @@ impl Scene {
         Ok(())
     }
 
+    /// The smallest and largest filling factor the scene sets up (a die compaction runs
+    /// from `phi0` to `phi_target`; a wall impact spans its cases).
+    pub fn phi_span(&self) -> (f64, f64) {
+        use SceneKind::*;
+        match self.kind {
+            DieCompaction => {
+                let d = self.die.clone().unwrap_or_default();
+                (d.phi0.min(d.phi_target), d.phi0.max(d.phi_target))
+            }
+            UnconfinedCompression => {
+                let p = self.unconfined.clone().unwrap_or_default().phi;
+                (p, p)
+            }
+            BrazilianDisk => {
+                let p = self.brazilian.clone().unwrap_or_default().phi;
+                (p, p)
+            }
+            WallImpact => {
+                let c = self.impact.clone().unwrap_or_default().cases;
+                c.iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), k| {
+                        (a.min(k.phi), b.max(k.phi))
+                    })
+            }
+            SimpleShear => {
+                let p = self.shear.clone().unwrap_or_default().phi;
+                (p, p)
+            }
+        }
+    }
+
     /// Build the material and run the K0-versus-Σ check at `phi0`; returns warnings.
     pub fn material(&self, phi0: f64) -> Result<(Material, Vec<String>), SphError> {
         let m = &self.material;
@@ -630,16 +665,29 @@ impl Scene {
         };
         let source = match &m.table {
             None => StrengthSource::Published,
-            Some(path) => StrengthSource::Table(Box::new(
-                crate::material::load_table(path).map_err(|e| {
+            Some(path) => {
+                let table = crate::material::load_table(path).map_err(|e| {
                     self.err(
                         "material.table",
                         format!(
                             "{e}; give a table written by `dustcal calibrate` or remove the key"
                         ),
                     )
-                })?,
-            )),
+                })?;
+                if !m.allow_extrapolation
+                    && let Err(why) =
+                        crate::material::table_coverage(&table, self.model(), self.phi_span())
+                {
+                    return Err(self.err(
+                        "material.table",
+                        format!(
+                            "{}: {why}; measure that range, or set material.allow_extrapolation = true (--allow-extrapolation) to use the table clamped at its ends",
+                            path.display()
+                        ),
+                    ));
+                }
+                StrengthSource::Table(Box::new(table))
+            }
         };
         let strengths = StrengthModel {
             source,

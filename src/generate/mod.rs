@@ -33,7 +33,7 @@ pub use compaction::{
 pub use lattice::{
     CLOSE_PACKED_PHI, LatticeParams, Stacking, lattice, lattice_measuring_cuboid, lattice_phi,
 };
-pub use phi_nc::{PhiNcFile, run_phi_nc};
+pub use phi_nc::{PhiNcFile, run_phi_nc, run_phi_nc_with};
 pub use rbd::{RbdAmount, RbdParams, rbd, rbd_bulk_cuboid, rbd_with_progress};
 pub use relax::{OnMaxSteps, RelaxDamping, RelaxOutcome, RelaxParams, relax};
 pub use slice::{fragment_labels, largest_fragment, slice_cuboid, subset};

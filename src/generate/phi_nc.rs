@@ -68,8 +68,26 @@ impl PhiNcFile {
 /// Runs the sweep in `path`, writing `out/phi_nc.csv` and `out/summary.json`
 /// (the body of a `dustcal phi-nc FILE --out DIR` subcommand).
 pub fn run_phi_nc(path: &Path, out: &Path, quiet: bool) -> Result<(), InputError> {
+    run_phi_nc_with(path, &toml::Table::new(), out, quiet)
+}
+
+/// [`run_phi_nc`] with dotted-path overrides of the file (`{ "sweep.bam_particles" = 3000 }`).
+pub fn run_phi_nc_with(
+    path: &Path,
+    set: &toml::Table,
+    out: &Path,
+    quiet: bool,
+) -> Result<(), InputError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| InputError::file(path, format!("cannot read the sweep file: {e}")))?;
+    let text = if set.is_empty() {
+        text
+    } else {
+        let mut t: toml::Table = toml::from_str(&text)
+            .map_err(|e| InputError::file(path, format!("not a valid φ–n_c sweep file: {e}")))?;
+        crate::overrides::apply(&mut t, set)?;
+        toml::to_string(&t).map_err(|e| InputError::file(path, e.to_string()))?
+    };
     let file = PhiNcFile::parse(&text, path)?;
     let material = Material::new(file.material.clone())?;
     std::fs::create_dir_all(out)

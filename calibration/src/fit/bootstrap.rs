@@ -121,7 +121,7 @@ pub(crate) fn run(
     opts: &BootstrapOptions,
     max_iters: u64,
 ) -> Result<BootstrapSummary> {
-    let runs_ok = data.weighting != Weighting::Unweighted && data.runs.iter().all(|&n| n >= 2);
+    let runs_ok = data.weighting == Weighting::InverseVariance && data.runs.iter().all(|&n| n >= 2);
     let kind = opts.kind.unwrap_or(if runs_ok {
         BootstrapKind::Runs
     } else {

@@ -28,6 +28,11 @@ pub enum Weighting {
     InverseVariance,
     /// wᵢ = 1 (ordinary least squares in Pa).
     Unweighted,
+    /// wᵢ = nᵢ / Sᵢ²: every point assumed to carry the same relative error (least squares
+    /// in relative residuals), so that a law spanning decades is not fitted to its largest
+    /// values alone. For points without a usable spread (one seed, or two seeds whose
+    /// standard deviation is itself uncertain by ~70 %); the covariance is scaled by χ²_red.
+    Relative,
 }
 
 /// Whether the covariance is rescaled by the reduced χ².
@@ -164,10 +169,16 @@ pub(crate) struct Prepared {
 }
 
 impl Prepared {
-    /// Weights wᵢ: nᵢ/σᵢ² (1/Pa²) or 1.
+    /// Weights wᵢ: nᵢ/σᵢ² (1/Pa²), nᵢ/Sᵢ² (1/Pa²) or 1.
     pub fn weights(&self) -> Vec<f64> {
         match self.weighting {
             Weighting::Unweighted => vec![1.0; self.phi.len()],
+            Weighting::Relative => self
+                .strength_pa
+                .iter()
+                .zip(&self.runs)
+                .map(|(s, &n)| f64::from(n) / (s * s))
+                .collect(),
             _ => self
                 .std_pa
                 .iter()
@@ -218,6 +229,7 @@ pub(crate) fn prepare(table: &StrengthTable, model: &Model, opts: &FitOptions) -
     let all_zero = t.points.iter().all(|p| p.strength_std_pa == 0.0);
     let weighting = match (opts.weighting, zero) {
         (Weighting::Unweighted, _) => Weighting::Unweighted,
+        (Weighting::Relative, _) => Weighting::Relative,
         (Weighting::Auto, None) | (Weighting::InverseVariance, None) => Weighting::InverseVariance,
         (Weighting::Auto, Some(_)) if all_zero => Weighting::Unweighted,
         (_, Some(p)) => {
@@ -301,7 +313,7 @@ pub fn fit(table: &StrengthTable, model: &Model, opts: &FitOptions) -> Result<Fi
     let chi2 = min.chi2;
     let chi2_red = chi2 / dof as f64;
     let scaling = match data.weighting {
-        Weighting::Unweighted => CovarianceScaling::Scaled,
+        Weighting::Unweighted | Weighting::Relative => CovarianceScaling::Scaled,
         _ => opts.scaling,
     };
     let cov = match scaling {

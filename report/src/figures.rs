@@ -1,0 +1,987 @@
+//! The figures of a report, each built from the files of a calibration directory. A figure
+//! whose data the profile did not produce is [`Outcome::Skipped`] with the reason, never
+//! drawn empty. Laws: [P] = Seizinger, Speith & Kley 2013; T_SPH of Blum & Schräpler 2004;
+//! Σ_SPH of Güttler et al. 2009 (all in `dustcal_calibration::laws`).
+
+use std::path::{Path, PathBuf};
+
+use dustcal_calibration::laws;
+use serde_json::Value;
+
+use crate::data::{Csv, num, read_json};
+use crate::error::ReportError;
+use crate::manifest::Manifest;
+use crate::plot::{Axis, Figure, Marker, Panel, Series, Style};
+
+/// A calibration directory and its manifest.
+pub struct Calibration {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+}
+
+/// A figure drawn, or the reason it is left out.
+pub enum Outcome {
+    Drawn {
+        figure: Figure,
+        /// What the figure shows and where its numbers come from (Markdown).
+        caption: String,
+    },
+    Skipped {
+        name: String,
+        title: String,
+        why: String,
+    },
+}
+
+/// A reference law drawn beside data: its legend label and its strength [Pa] at φ.
+type Law<'a> = (&'a str, fn(f64) -> f64);
+
+/// The result of one figure builder.
+type Built = Result<Outcome, ReportError>;
+
+const KPA: f64 = 1e3;
+const MARKERS: [Marker; 4] = [
+    Marker::Circle,
+    Marker::Square,
+    Marker::Triangle,
+    Marker::Cross,
+];
+
+fn skipped(name: &str, title: &str, why: impl Into<String>) -> Built {
+    Ok(Outcome::Skipped {
+        name: name.into(),
+        title: title.into(),
+        why: why.into(),
+    })
+}
+
+impl Calibration {
+    pub fn open(dir: &Path) -> Result<Self, ReportError> {
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            manifest: Manifest::read(dir)?,
+        })
+    }
+
+    pub fn sweep_dir(&self, sweep: &str) -> PathBuf {
+        self.dir.join("sweeps").join(sweep)
+    }
+
+    /// A table of a sweep (`tensile.csv`, `runs.csv`, …) when the sweep ran and wrote it.
+    pub fn sweep_table(&self, sweep: &str, file: &str) -> Option<Csv> {
+        let p = self.sweep_dir(sweep).join(file);
+        Csv::read(&p).ok().filter(|c| !c.rows.is_empty())
+    }
+
+    /// The `series.csv` of one run of a sweep (`dir` as in `runs.csv`).
+    pub fn run_series(&self, sweep: &str, dir: &str) -> Option<Csv> {
+        Csv::read(&self.sweep_dir(sweep).join(dir).join("series.csv")).ok()
+    }
+
+    /// A fit of the fits stage (`fits/<name>.json`), when it succeeded.
+    pub fn fit(&self, name: &str) -> Option<Value> {
+        read_json(&self.dir.join("fits").join(format!("{name}.json"))).ok()
+    }
+
+    /// The provenance line under every figure: profile, sizes, seeds, revision.
+    pub fn footer(&self, sweeps: &[&str]) -> String {
+        let m = &self.manifest;
+        let mut parts = vec![format!("profile {}", m.profile)];
+        for s in sweeps {
+            if let Some(r) = m.sweeps.get(*s) {
+                let seeds = if r.seeds.len() == 1 {
+                    "1 seed".to_string()
+                } else {
+                    format!("{} seeds", r.seeds.len())
+                };
+                parts.push(format!("{s}: {} ({seeds})", r.sizes));
+            }
+        }
+        parts.push(format!("dustcal {} rev {}", m.version, m.revision));
+        parts.join(" · ")
+    }
+
+    pub fn has_sweep(&self, s: &str) -> bool {
+        self.manifest.sweeps.contains_key(s)
+    }
+}
+
+/// Parameters `a` [Pa] and `b` of a power-law fit JSON, with their standard errors.
+fn power_params(fit: &Value) -> Option<(f64, f64, f64, f64)> {
+    let p = fit.get("params")?;
+    let e = fit.get("stderr")?;
+    Some((num(p, "a"), num(p, "b"), num(e, "a"), num(e, "b")))
+}
+
+/// A fitted curve as a series, over the fit's φ range (or `range`).
+fn fit_curve(
+    fit: &Value,
+    name: &str,
+    style: Style,
+    range: (f64, f64),
+    color: usize,
+) -> Option<Series> {
+    let model = fit.get("model")?.as_str()?;
+    let p = fit.get("params")?;
+    let f: Box<dyn Fn(f64) -> f64> = match model {
+        "power" => {
+            let (a, b) = (num(p, "a"), num(p, "b"));
+            Box::new(move |x: f64| a * x.powf(b))
+        }
+        "exp" => {
+            let (a, b) = (num(p, "a"), num(p, "b"));
+            Box::new(move |x: f64| 10f64.powf(a + b * x))
+        }
+        "guttler" => {
+            let (pm, d) = (num(p, "p_m"), num(p, "delta"));
+            let (p1, p2) = (
+                p.get("phi_1")
+                    .and_then(Value::as_f64)
+                    .unwrap_or(laws::PHI_1),
+                p.get("phi_2")
+                    .and_then(Value::as_f64)
+                    .unwrap_or(laws::PHI_2),
+            );
+            Box::new(move |x: f64| laws::guttler_pa(x, pm, d, p1, p2))
+        }
+        _ => return None,
+    };
+    Some(Series::curve(name, style, range, true, f).with_color(color))
+}
+
+/// The φ range of the points a fit was made to.
+fn fit_phi_range(fit: &Value) -> Option<(f64, f64)> {
+    let r = fit.get("residuals")?.as_array()?;
+    let (lo, hi) = r
+        .iter()
+        .map(|x| num(x, "phi"))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p), b.max(p))
+        });
+    (lo.is_finite() && hi > lo).then_some((lo, hi))
+}
+
+/// A readable axis label and the scale to it from a summary key with a unit suffix:
+/// `plateau_stress_Pa` → ("plateau stress [kPa]", 1e-3).
+pub fn observable_label(key: &str) -> (String, f64) {
+    let (stem, unit, scale) = if let Some(s) = key.strip_suffix("_Pa") {
+        (s.to_string(), "kPa", 1e-3)
+    } else if let Some(s) = key.strip_suffix("_N_per_m") {
+        (s.to_string(), "N/m", 1.0)
+    } else if let Some(s) = key.strip_suffix("_m") {
+        (s.to_string(), "mm", 1e3)
+    } else if let Some((s, rest)) = key.split_once("_Pa_at_") {
+        (format!("{s} at {}", rest.replace('_', " ")), "kPa", 1e-3)
+    } else {
+        (key.to_string(), "-", 1.0)
+    };
+    (format!("{} [{unit}]", stem.replace('_', " ")), scale)
+}
+
+/// Label of a fit for legends: "ours: 12.3 φ^1.80 kPa".
+pub fn fit_label(fit: &Value) -> String {
+    match fit.get("model").and_then(Value::as_str) {
+        Some("power") => {
+            let (a, b, _, _) = power_params(fit).unwrap_or((f64::NAN, f64::NAN, 0.0, 0.0));
+            format!("{:.1} φ^{:.2} kPa", a / KPA, b)
+        }
+        Some("guttler") => {
+            let p = fit.get("params").cloned().unwrap_or_default();
+            format!(
+                "Güttler law, p_m = {:.1} kPa, Δ = {:.2}",
+                num(&p, "p_m") / KPA,
+                num(&p, "delta")
+            )
+        }
+        Some(m) => m.to_string(),
+        None => "fit".into(),
+    }
+}
+
+/// Strength table rows as points [kPa] with the sample standard deviation as error bars.
+fn strength_points(
+    t: &Csv,
+    name: &str,
+    x_col: &str,
+    color: usize,
+    marker: Marker,
+) -> Result<Series, ReportError> {
+    let x = t.f64s(x_col)?;
+    let y: Vec<f64> = t.f64s("strength_Pa")?.iter().map(|v| v / KPA).collect();
+    let e: Vec<f64> = t.f64s("strength_std_Pa")?.iter().map(|v| v / KPA).collect();
+    Ok(Series::new(name, Style::Points, x, y)
+        .with_err(e)
+        .with_color(color)
+        .with_marker(marker))
+}
+
+fn phi_range(t: &[&Csv]) -> (f64, f64) {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for c in t {
+        for v in c.f64s("phi").unwrap_or_default() {
+            if v.is_finite() {
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+        }
+    }
+    if lo.is_finite() {
+        (lo, hi)
+    } else {
+        (0.15, 0.6)
+    }
+}
+
+/// Block means of a curve down to at most `n` points (for the figure and its CSV).
+fn thin(x: &[f64], y: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
+    let k = x.len().div_ceil(n.max(1)).max(1);
+    let mut xo = Vec::new();
+    let mut yo = Vec::new();
+    for (cx, cy) in x.chunks(k).zip(y.chunks(k)) {
+        xo.push(cx.iter().sum::<f64>() / cx.len() as f64);
+        yo.push(cy.iter().sum::<f64>() / cy.len() as f64);
+    }
+    (xo, yo)
+}
+
+/// The φ–n_c map of the generators ([P] Fig. 1, `fig:ff_nc`).
+pub fn phi_nc(c: &Calibration) -> Built {
+    let (name, title) = (
+        "phi-nc",
+        "Filling factor against coordination number of the generators ([P] Fig. 1)",
+    );
+    let Ok(t) = Csv::read(&c.dir.join("phi-nc").join("phi_nc.csv")) else {
+        return skipped(name, title, "the profile ran no φ–n_c map");
+    };
+    let mut p = Panel::new(
+        "",
+        Axis::linear("coordination number n_c (bulk) [-]"),
+        Axis::linear("filling factor φ (bulk) [-]"),
+    );
+    // One series per generator and variant (BAM: migration / trajectory; lattice: stacking).
+    for (method, gm) in t.group_by("method")? {
+        for (variant, g) in gm.group_by("variant")? {
+            let phi = g.f64s("phi_bulk [-]")?;
+            let nc = g.f64s("n_c_bulk [-]")?;
+            let (migration, trajectory) = variant.split_once('/').unwrap_or((&variant, ""));
+            let shape = if trajectory == "through-seed" {
+                Marker::Triangle
+            } else {
+                Marker::Circle
+            };
+            let (color, marker) = match (method.as_str(), migration) {
+                ("bam", "shortest") => (0, shape),
+                ("bam", "random") => (1, shape),
+                ("bam", "center") => (2, shape),
+                ("lattice", _) => (3, Marker::Square),
+                _ => (6, Marker::Cross),
+            };
+            let label = match method.as_str() {
+                "bam" => format!("BAM, {migration} migration, {trajectory}"),
+                "lattice" => format!("lattice ({variant} stacking)"),
+                "rbd" => "RBD".to_string(),
+                m => format!("{m} {variant}"),
+            };
+            p.push(
+                Series::new(label, Style::Points, nc, phi)
+                    .with_color(color)
+                    .with_marker(marker),
+            );
+        }
+    }
+    Ok(Outcome::Drawn {
+        figure: Figure {
+            name: name.into(),
+            title: title.into(),
+            footer: format!("{} · {}", c.footer(&[]), "phi-nc/phi_nc.csv"),
+            panels: vec![p],
+            columns: 1,
+        },
+        caption: "Bulk filling factor against bulk coordination number of every generator \
+                  (BAM with shortest, random and centre migration for several migration \
+                  probabilities m₁, m₂; lattices at several site occupancies; RBD). For one \
+                  n_c, shortest migration gives the lowest φ and centre migration the highest, \
+                  as in [P] Fig. 1. Data: `phi-nc/phi_nc.csv`."
+            .into(),
+    })
+}
+
+/// Curves of a few runs of a sweep against the plate displacement: tension or traction.
+fn curves(
+    c: &Calibration,
+    sweep: &str,
+    name: &str,
+    title: &str,
+    y_col: &str,
+    y_label: &str,
+) -> Built {
+    let Some(runs) = c.sweep_table(sweep, "runs.csv") else {
+        return skipped(name, title, format!("the profile ran no `{sweep}` sweep"));
+    };
+    // One run per distinct φ label (the first seed), at most four, lowest to highest.
+    let targets = runs.f64s("phi_target")?;
+    let dirs = runs.strs("dir")?;
+    let phis = runs.f64s("phi")?;
+    let methods = runs.strs("method")?;
+    let mut picked: Vec<(f64, String, f64, String)> = Vec::new();
+    for i in 0..targets.len() {
+        if !picked
+            .iter()
+            .any(|p| (p.0 - targets[i]).abs() < 1e-9 && p.3 == methods[i])
+        {
+            picked.push((targets[i], dirs[i].clone(), phis[i], methods[i].clone()));
+        }
+    }
+    let first_method = methods.first().cloned().unwrap_or_default();
+    picked.retain(|p| p.3 == first_method);
+    picked.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if picked.len() > 4 {
+        let n = picked.len();
+        picked = [0, n / 3, 2 * n / 3, n - 1]
+            .iter()
+            .map(|&i| picked[i].clone())
+            .collect();
+    }
+    let mut p = Panel::new(
+        format!("{first_method} cakes"),
+        Axis::linear("plate displacement [µm]"),
+        Axis::linear(y_label),
+    );
+    let mut used = Vec::new();
+    for (k, (_, dir, phi, _)) in picked.iter().enumerate() {
+        let Some(s) = c.run_series(sweep, dir) else {
+            continue;
+        };
+        let (x, y) = thin(&s.f64s("displacement_um")?, &s.f64s(y_col)?, 400);
+        let y: Vec<f64> = y.iter().map(|v| v / KPA).collect();
+        p.push(Series::new(format!("φ = {phi:.2}"), Style::Line, x, y).with_color(k));
+        used.push(format!("`sweeps/{sweep}/{dir}/series.csv`"));
+    }
+    if p.series.is_empty() {
+        return skipped(
+            name,
+            title,
+            format!(
+                "no run series of `{sweep}` are present (they are not committed; rerun the sweep)"
+            ),
+        );
+    }
+    Ok(Outcome::Drawn {
+        figure: Figure {
+            name: name.into(),
+            title: title.into(),
+            footer: c.footer(&[sweep]),
+            panels: vec![p],
+            columns: 1,
+        },
+        caption: format!(
+            "Mean of the top and bottom plate stress (block means, thinned to ≤ 400 points) \
+             against the displacement of the moving plate for one run per φ. Data: {}.",
+            used.join(", ")
+        ),
+    })
+}
+
+pub fn tensile_curves(c: &Calibration) -> Built {
+    curves(
+        c,
+        "tensile-bam",
+        "tensile-curves",
+        "Tension against pull distance ([P] fig:tensile_strength_example)",
+        "tension_mean_Pa",
+        "tension [kPa]",
+    )
+}
+
+pub fn shear_curves(c: &Calibration) -> Built {
+    curves(
+        c,
+        "shear",
+        "shear-curves",
+        "Shear traction against displacement ([P] fig:shear_strength_example)",
+        "traction_mean_Pa",
+        "shear traction [kPa]",
+    )
+}
+
+/// Strength against φ with one series per (method, variant) of a sweep.
+fn by_variant(
+    c: &Calibration,
+    sweep: &str,
+    name: &str,
+    title: &str,
+    caption: &str,
+    law: Option<Law>,
+) -> Built {
+    let Some(t) = c.sweep_table(sweep, "tensile.csv") else {
+        return skipped(name, title, format!("the profile ran no `{sweep}` sweep"));
+    };
+    let mut p = Panel::new(
+        "",
+        Axis::linear("filling factor φ [-]"),
+        Axis::log("tensile strength T [kPa]"),
+    );
+    let mut k = 0;
+    for (method, gm) in t.group_by("method")? {
+        for (variant, g) in gm.group_by("variant")? {
+            let label = if variant == "default" {
+                method.clone()
+            } else {
+                format!("{method} {variant}")
+            };
+            p.push(strength_points(&g, &label, "phi", k, MARKERS[k % 4])?);
+            k += 1;
+        }
+    }
+    if let Some((lname, f)) = law {
+        let r = phi_range(&[&t]);
+        p.push(
+            Series::curve(lname, Style::Dashed, (r.0 * 0.95, r.1 * 1.05), false, |x| {
+                f(x) / KPA
+            })
+            .with_color(6),
+        );
+    }
+    Ok(Outcome::Drawn {
+        figure: Figure {
+            name: name.into(),
+            title: title.into(),
+            footer: c.footer(&[sweep]),
+            panels: vec![p],
+            columns: 1,
+        },
+        caption: format!(
+            "{caption} Error bars: sample standard deviation over the seeds. Data: `sweeps/{sweep}/tensile.csv`."
+        ),
+    })
+}
+
+pub fn interaction(c: &Calibration) -> Built {
+    by_variant(
+        c,
+        "tensile-interaction",
+        "interaction",
+        "Tensile strength under κ, m_n and m_r = m_s = 1 ([P] Fig. 5)",
+        "T of BAM cakes for the glue strength κ, the normal-force modifier m_n and the unmodified rolling and sliding (m_r = m_s = 1). [P] finds T linear in m_n and nearly independent of m_r, m_s.",
+        Some(("[P] T_BAM = 11.2 φ^1.88 kPa", laws::tensile_md_bam_pa)),
+    )
+}
+
+pub fn size(c: &Calibration) -> Built {
+    by_variant(
+        c,
+        "tensile-size",
+        "size",
+        "Tensile strength against sample size ([P] Fig. 10)",
+        "T for several cake edge lengths at the same φ labels. [P] sees no significant size effect at 30–60 µm.",
+        Some(("[P] T_BAM = 11.2 φ^1.88 kPa", laws::tensile_md_bam_pa)),
+    )
+}
+
+pub fn radius(c: &Calibration) -> Built {
+    by_variant(
+        c,
+        "tensile-radius",
+        "radius",
+        "Tensile strength against grain radius ([P] Fig. 12)",
+        "T for grain radii other than 0.6 µm. JKR adhesion grows as grains get smaller, and so does T.",
+        None,
+    )
+}
+
+/// T against φ and against n_c per cake type ([P] Figs. 6, 7).
+pub fn cake_types(c: &Calibration) -> Built {
+    let (name, title) = (
+        "cake-types",
+        "Tensile strength of every cake type against φ and n_c ([P] Figs. 6, 7)",
+    );
+    let mut tables: Vec<(String, Csv)> = Vec::new();
+    for sweep in ["tensile-bam", "tensile-sc", "tensile-cake-types"] {
+        if let Some(t) = c.sweep_table(sweep, "tensile.csv") {
+            for (method, g) in t.group_by("method")? {
+                tables.push((method, g));
+            }
+        }
+    }
+    if tables.is_empty() {
+        return skipped(name, title, "the profile ran no tensile sweep");
+    }
+    let mut a = Panel::new(
+        "against φ",
+        Axis::linear("filling factor φ [-]"),
+        Axis::log("tensile strength T [kPa]"),
+    );
+    let mut b = Panel::new(
+        "against n_c",
+        Axis::linear("coordination number n_c [-]"),
+        Axis::log("tensile strength T [kPa]"),
+    );
+    for (k, (m, t)) in tables.iter().enumerate() {
+        a.push(strength_points(t, m, "phi", k, MARKERS[k % 4])?);
+        b.push(strength_points(t, m, "n_c", k, MARKERS[k % 4])?);
+    }
+    let used: Vec<&str> = ["tensile-bam", "tensile-sc", "tensile-cake-types"]
+        .into_iter()
+        .filter(|s| c.has_sweep(s))
+        .collect();
+    Ok(Outcome::Drawn {
+        figure: Figure {
+            name: name.into(),
+            title: title.into(),
+            footer: c.footer(&used),
+            panels: vec![a, b],
+            columns: 2,
+        },
+        caption: format!(
+            "T per cake type (BAM by migration, static compaction, lattices) against the bulk φ (left) and the initial \
+             n_c (right). [P] sees SC above BAM at equal φ and a drop of BAM strength near n_c ≈ 4.5. Error bars: sample \
+             standard deviation over seeds. Data: {}.",
+            used.iter()
+                .map(|s| format!("`sweeps/{s}/tensile.csv`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    })
+}
+
+/// T(φ) of SC and BAM with our fits, the paper's and the laboratory law ([P] Fig. 11).
+pub fn tensile_fit(c: &Calibration) -> Built {
+    let (name, title) = (
+        "tensile-fit",
+        "T(φ) of SC and BAM cakes with fits ([P] Fig. 11)",
+    );
+    let bam = c.sweep_table("tensile-bam", "tensile.csv");
+    let sc = c.sweep_table("tensile-sc", "tensile.csv");
+    if bam.is_none() && sc.is_none() {
+        return skipped(
+            name,
+            title,
+            "the profile ran neither `tensile-bam` nor `tensile-sc`",
+        );
+    }
+    let present: Vec<&Csv> = [&bam, &sc].into_iter().flatten().collect();
+    let r = phi_range(&present);
+    let range = ((r.0 * 0.9).max(0.1), (r.1 * 1.08).min(0.7));
+    let mut p = Panel::new(
+        "",
+        Axis::log("filling factor φ [-]"),
+        Axis::log("tensile strength T [kPa]"),
+    );
+    if let Some(t) = &bam {
+        p.push(strength_points(t, "BAM (ours)", "phi", 0, Marker::Circle)?);
+    }
+    if let Some(t) = &sc {
+        p.push(strength_points(t, "SC (ours)", "phi", 1, Marker::Square)?);
+    }
+    for (fit, label, color) in [
+        ("T_BAM", "BAM fit", 0),
+        ("T_SC", "SC fit", 1),
+        ("T", "combined fit", 2),
+    ] {
+        if let Some(f) = c.fit(fit)
+            && let Some(s) = fit_curve(
+                &f,
+                &format!("ours {label}: {}", fit_label(&f)),
+                Style::Line,
+                range,
+                color,
+            )
+        {
+            p.push(s.map_y(|v| v / KPA));
+        }
+    }
+    p.push(
+        Series::curve(
+            "[P] T_BAM = 11.2 φ^1.88 kPa",
+            Style::Dashed,
+            range,
+            true,
+            |x| laws::tensile_md_bam_pa(x) / KPA,
+        )
+        .with_color(0),
+    );
+    p.push(
+        Series::curve(
+            "[P] T_SC = 13.4 φ^1.62 kPa",
+            Style::Dashed,
+            range,
+            true,
+            |x| laws::tensile_md_sc_pa(x) / KPA,
+        )
+        .with_color(1),
+    );
+    p.push(
+        Series::curve(
+            "[P] T = 12.6 φ^1.77 kPa",
+            Style::Dashed,
+            range,
+            true,
+            |x| laws::tensile_md_all_pa(x) / KPA,
+        )
+        .with_color(2),
+    );
+    p.push(
+        Series::curve(
+            "lab: T = 10^(2.8+1.48φ) Pa (Blum & Schräpler 2004)",
+            Style::Dotted,
+            range,
+            true,
+            |x| laws::tensile_sph_pa(x) / KPA,
+        )
+        .with_color(6),
+    );
+    let used: Vec<&str> = ["tensile-bam", "tensile-sc"]
+        .into_iter()
+        .filter(|s| c.has_sweep(s))
+        .collect();
+    Ok(Outcome::Drawn {
+        figure: Figure { name: name.into(), title: title.into(), footer: c.footer(&used), panels: vec![p], columns: 1 },
+        caption: "Tensile strength of BAM (centre migration) and static-compaction cakes with our power-law fits \
+                  (φ < 0.5, weighted by the standard error where a point has several seeds), the fits of [P] §4.2 and \
+                  the laboratory law of Blum & Schräpler 2004 that [P] compares with. The laboratory data points \
+                  themselves are not drawn: no public source gives them as numbers. Error bars: sample standard \
+                  deviation over seeds. Data: `sweeps/tensile-bam/tensile.csv`, `sweeps/tensile-sc/tensile.csv`, \
+                  `fits/T_BAM.json`, `fits/T_SC.json`, `fits/T.json`."
+            .into(),
+    })
+}
+
+/// S(φ) with fits ([P] Fig. 14).
+pub fn shear_fit(c: &Calibration) -> Built {
+    let (name, title) = ("shear-fit", "S(φ) with fits ([P] Fig. 14)");
+    let Some(t) = c.sweep_table("shear", "shear.csv") else {
+        return skipped(name, title, "the profile ran no `shear` sweep");
+    };
+    let r = phi_range(&[&t]);
+    let range = ((r.0 * 0.9).max(0.1), (r.1 * 1.08).min(0.7));
+    let mut p = Panel::new(
+        "",
+        Axis::log("filling factor φ [-]"),
+        Axis::log("shear strength S [kPa]"),
+    );
+    for (k, (m, g)) in t.group_by("method")?.into_iter().enumerate() {
+        p.push(strength_points(
+            &g,
+            &format!("{m} (ours)"),
+            "phi",
+            k,
+            MARKERS[k % 4],
+        )?);
+    }
+    if let Some(f) = c.fit("S")
+        && let Some(s) = fit_curve(
+            &f,
+            &format!("ours fit: {}", fit_label(&f)),
+            Style::Line,
+            range,
+            0,
+        )
+    {
+        p.push(s.map_y(|v| v / KPA));
+    }
+    p.push(
+        Series::curve(
+            "[P] S = 21.7 φ^2.65 kPa",
+            Style::Dashed,
+            range,
+            true,
+            |x| laws::shear_md_pa(x) / KPA,
+        )
+        .with_color(6),
+    );
+    Ok(Outcome::Drawn {
+        figure: Figure { name: name.into(), title: title.into(), footer: c.footer(&["shear"]), panels: vec![p], columns: 1 },
+        caption: "Shear strength (peak of the smoothed mean plate traction) per cake type, with our power-law fit and the \
+                  fit of [P] §5.2. Error bars: sample standard deviation over seeds. Data: `sweeps/shear/shear.csv`, \
+                  `fits/S.json`."
+            .into(),
+    })
+}
+
+/// Σ(φ) from the compression sweep with Σ_SPH.
+pub fn compression(c: &Calibration) -> Built {
+    let (name, title) = ("compression", "Compressive strength Σ(φ) against Σ_SPH");
+    let Some(t) = c.sweep_table("compression", "compression.csv") else {
+        return skipped(name, title, "the profile ran no `compression` sweep");
+    };
+    let mut p = Panel::new(
+        "",
+        Axis::linear("filling factor φ_box [-]"),
+        Axis::log("compressive strength Σ [kPa]"),
+    );
+    for (k, (v, g)) in t.group_by("variant")?.into_iter().enumerate() {
+        p.push(strength_points(
+            &g,
+            &format!("ours, {v}"),
+            "phi",
+            k,
+            MARKERS[k % 4],
+        )?);
+    }
+    let r = phi_range(&[&t]);
+    if let Some(f) = c.fit("Sigma")
+        && let Some(s) = fit_curve(
+            &f,
+            &format!("ours fit: {}", fit_label(&f)),
+            Style::Line,
+            r,
+            0,
+        )
+    {
+        p.push(s.map_y(|v| v / KPA));
+    }
+    p.push(
+        Series::curve(
+            "Σ_SPH (Güttler et al. 2009)",
+            Style::Dashed,
+            r,
+            false,
+            |x| laws::sigma_sph_pa(x) / KPA,
+        )
+        .with_color(6),
+    );
+    Ok(Outcome::Drawn {
+        figure: Figure { name: name.into(), title: title.into(), footer: c.footer(&["compression"]), panels: vec![p], columns: 1 },
+        caption: "Top-wall pressure along the loading curve of RBD cakes compressed in a six-wall box, resampled on a φ \
+                  grid (variants name the wall speed in cm/s), with our Güttler-type fit and Σ_SPH. Error bars: sample \
+                  standard deviation over seeds. Data: `sweeps/compression/compression.csv`, `fits/Sigma.json`."
+            .into(),
+    })
+}
+
+/// Σ, T and S of this run against Σ_SPH, T_SPH, S_SPH and √(ΣT) ([P] Fig. 15).
+pub fn sph_strengths(c: &Calibration) -> Built {
+    let (name, title) = (
+        "sph-strengths",
+        "Our Σ, T, S against the SPH laws ([P] Fig. 15)",
+    );
+    let (ft, fs, fsig) = (c.fit("T"), c.fit("S"), c.fit("Sigma"));
+    if ft.is_none() && fs.is_none() && fsig.is_none() {
+        return skipped(name, title, "no fit of T, S or Σ succeeded");
+    }
+    let range = (0.13, 0.55);
+    let mut p = Panel::new(
+        "",
+        Axis::linear("filling factor φ [-]"),
+        Axis::log("strength [kPa]").with_range(0.03, 3e3),
+    );
+    // Our fits over the φ range each was measured on.
+    let ours = |f: &Option<Value>, name: &str, color: usize| -> Option<Series> {
+        let f = f.as_ref()?;
+        let r = fit_phi_range(f)?;
+        Some(
+            fit_curve(
+                f,
+                &format!("{name} ours ({})", fit_label(f)),
+                Style::Line,
+                r,
+                color,
+            )?
+            .map_y(|v| v / KPA),
+        )
+    };
+    let (ssig, st, ss) = (ours(&fsig, "Σ", 0), ours(&ft, "T", 1), ours(&fs, "S", 2));
+    if let (Some(a), Some(b)) = (&ssig, &st) {
+        // The Sirono rule on our Σ and T, where both were measured.
+        let (lo, hi) = (
+            a.x[0].max(b.x[0]),
+            a.x[a.x.len() - 1].min(b.x[b.x.len() - 1]),
+        );
+        if hi > lo {
+            let (ax, ay, bx, by) = (a.x.clone(), a.y.clone(), b.x.clone(), b.y.clone());
+            p.push(
+                Series::curve(
+                    "√(ΣT) ours (Sirono rule on our Σ, T)",
+                    Style::Dotted,
+                    (lo, hi),
+                    false,
+                    move |x| (interp(&ax, &ay, x) * interp(&bx, &by, x)).sqrt(),
+                )
+                .with_color(3),
+            );
+        }
+    }
+    for s in [ssig, st, ss].into_iter().flatten() {
+        p.push(s);
+    }
+    p.push(
+        Series::curve("Σ_SPH", Style::Dashed, range, false, |x| {
+            laws::sigma_sph_pa(x) / KPA
+        })
+        .with_color(0),
+    );
+    p.push(
+        Series::curve("T_SPH", Style::Dashed, range, false, |x| {
+            laws::tensile_sph_pa(x) / KPA
+        })
+        .with_color(1),
+    );
+    p.push(
+        Series::curve(
+            "S_SPH = √(Σ_SPH T_SPH)",
+            Style::Dashed,
+            range,
+            false,
+            |x| laws::shear_sph_pa(x) / KPA,
+        )
+        .with_color(2),
+    );
+    let used: Vec<&str> = ["tensile-bam", "tensile-sc", "shear", "compression"]
+        .into_iter()
+        .filter(|s| c.has_sweep(s))
+        .collect();
+    Ok(Outcome::Drawn {
+        figure: Figure { name: name.into(), title: title.into(), footer: c.footer(&used), panels: vec![p], columns: 1 },
+        caption: "Our fitted compressive, tensile and shear strengths (solid) against the laws of the SPH model of \
+                  Geretshauser et al. 2010 (dashed): Σ_SPH (Güttler et al. 2009), T_SPH (Blum & Schräpler 2004) and \
+                  S_SPH = √(Σ_SPH T_SPH) (Sirono 2004). [P] finds T close to T_SPH and S nearly an order of magnitude \
+                  below S_SPH. Curves are drawn over 0.13 ≤ φ ≤ 0.55 whatever range was measured: see the fit table \
+                  for the measured range. Data: `fits/T.json`, `fits/S.json`, `fits/Sigma.json`."
+            .into(),
+    })
+}
+
+/// Each SPH scene's observable under models A–D, from this run's table and the published laws.
+pub fn sph_comparison(c: &Calibration) -> Built {
+    let (name, title) = ("sph-comparison", "SPH scenes under the shear models A–D");
+    let Ok(t) = Csv::read(&c.dir.join("sph").join("comparison.csv")) else {
+        return skipped(name, title, "the profile ran no SPH scene");
+    };
+    let mut panels = Vec::new();
+    for (scene, g) in t.group_by("scene")? {
+        let obs = g.strs("observable")?.first().cloned().unwrap_or_default();
+        let (label, scale) = observable_label(&obs);
+        let models = ["A", "B", "C", "D"];
+        let mut p = Panel::new(
+            scene.clone(),
+            Axis::linear("shear model"),
+            Axis::linear(label),
+        );
+        p.x_categories = Some(models.iter().map(|m| m.to_string()).collect());
+        for (k, (source, gs)) in g.group_by("source")?.into_iter().enumerate() {
+            let ms = gs.strs("model")?;
+            let vs = gs.f64s("value")?;
+            let (mut x, mut y) = (Vec::new(), Vec::new());
+            for (m, v) in ms.iter().zip(vs) {
+                if let Some(i) = models.iter().position(|q| q == m) {
+                    x.push(i as f64);
+                    y.push(v * scale);
+                }
+            }
+            p.push(Series::new(source, Style::Bars, x, y).with_color(k));
+        }
+        p.x.range = Some((-0.6, 3.6));
+        panels.push(p);
+    }
+    if panels.is_empty() {
+        return skipped(name, title, "the SPH comparison holds no rows");
+    }
+    Ok(Outcome::Drawn {
+        figure: Figure { name: name.into(), title: title.into(), footer: c.footer(&[]), columns: 2.min(panels.len()), panels },
+        caption: "The headline observable of every SPH scene under the shear models A (Y = √(Σ_SPH T_SPH)), B (Y = S), \
+                  C (Y = √3 S) and D (T, Σ and Y = √3 S all from the table), with S from this run's material table \
+                  (`table`) and from the published laws of [P] (`published`). Under A the table is not used, so both \
+                  bars agree. Data: `sph/comparison.csv`."
+            .into(),
+    })
+}
+
+/// Dissipated energy by channel and broken contacts during a pull ([P] Fig. 9).
+pub fn dissipation(c: &Calibration) -> Built {
+    let (name, title) = (
+        "dissipation",
+        "Dissipated energy and broken contacts during a pull ([P] Fig. 9)",
+    );
+    let sweep = "tensile-energy";
+    let Some(runs) = c.sweep_table(sweep, "runs.csv") else {
+        return skipped(name, title, "the profile ran no `tensile-energy` sweep");
+    };
+    let dirs = runs.strs("dir")?;
+    let methods = runs.strs("method")?;
+    let channels = [
+        "rolling", "sliding", "twisting", "damping", "contact", "wall",
+    ];
+    let mut panels = Vec::new();
+    let mut broken = Panel::new(
+        "broken contacts",
+        Axis::linear("pull distance [µm]"),
+        Axis::linear("contacts broken since the pull began [-]"),
+    );
+    let mut seen = std::collections::BTreeSet::new();
+    for (k, (dir, m)) in dirs.iter().zip(&methods).enumerate() {
+        if !seen.insert(m.clone()) {
+            continue;
+        }
+        let Some(s) = c.run_series(sweep, dir) else {
+            continue;
+        };
+        if !s.has("dissipated_total_FcDc") {
+            continue;
+        }
+        let x = s.f64s("displacement_um")?;
+        let mut p = Panel::new(
+            format!("{m}: dissipation by channel"),
+            Axis::linear("pull distance [µm]"),
+            Axis::log("dissipated energy [F_c δ_c]"),
+        );
+        for (j, ch) in channels.iter().enumerate() {
+            let (xx, yy) = thin(&x, &s.f64s(&format!("dissipated_{ch}_FcDc"))?, 300);
+            p.push(Series::new(*ch, Style::Line, xx, yy).with_color(j));
+        }
+        panels.push(p);
+        let (xx, yy) = thin(&x, &s.f64s("contacts_broken")?, 300);
+        broken.push(Series::new(m.clone(), Style::Line, xx, yy).with_color(k));
+    }
+    if panels.is_empty() {
+        return skipped(
+            name,
+            title,
+            "no series of the ledger runs are present (they are not committed; rerun the sweep)",
+        );
+    }
+    panels.push(broken);
+    Ok(Outcome::Drawn {
+        figure: Figure { name: name.into(), title: title.into(), footer: c.footer(&[sweep]), columns: 2, panels },
+        caption: "Energy dissipated since the start of the pull by each channel of the energy ledger (inelastic rolling, \
+                  sliding, twisting, viscoelastic damping, contact breaking, wall contacts), in units of F_c δ_c of a \
+                  grain pair, and the contacts broken, for a BAM and a static-compaction cake. [P] finds rolling ≈ 80 % \
+                  and contact breaking ≈ 3 % of the total. Data: the runs' `series.csv` under `sweeps/tensile-energy`."
+            .into(),
+    })
+}
+
+fn interp(xs: &[f64], ys: &[f64], x: f64) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    if x <= xs[0] {
+        return ys[0];
+    }
+    for i in 1..xs.len() {
+        if x <= xs[i] {
+            let t = (x - xs[i - 1]) / (xs[i] - xs[i - 1]);
+            return ys[i - 1] + t * (ys[i] - ys[i - 1]);
+        }
+    }
+    ys[ys.len() - 1]
+}
+
+/// Every figure of a report, in report order.
+pub fn all(c: &Calibration) -> Vec<Built> {
+    vec![
+        phi_nc(c),
+        tensile_curves(c),
+        interaction(c),
+        cake_types(c),
+        dissipation(c),
+        size(c),
+        tensile_fit(c),
+        radius(c),
+        shear_curves(c),
+        shear_fit(c),
+        compression(c),
+        sph_strengths(c),
+        sph_comparison(c),
+    ]
+}
