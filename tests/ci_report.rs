@@ -36,13 +36,26 @@ fn ci_report_has_its_figures_fits_strengths_and_sph_comparison() {
             &rest[..rest.find(".png)").expect("figure links end in .png)")]
         })
         .collect();
-    for must in ["tensile-fit", "shear-fit", "sph-strengths", "sph-comparison", "phi-nc"] {
-        assert!(figs.contains(&must), "REPORT.md shows no figure {must}: {figs:?}");
+    for must in [
+        "tensile-fit",
+        "shear-fit",
+        "sph-strengths",
+        "sph-comparison",
+        "phi-nc",
+    ] {
+        assert!(
+            figs.contains(&must),
+            "REPORT.md shows no figure {must}: {figs:?}"
+        );
     }
     for f in &figs {
         let png = std::fs::read(d.join("figures").join(format!("{f}.png"))).expect("png");
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{f}.png is not a PNG");
-        assert!(png.len() > 10_000, "{f}.png is nearly empty ({} bytes)", png.len());
+        assert!(
+            png.len() > 10_000,
+            "{f}.png is nearly empty ({} bytes)",
+            png.len()
+        );
         let svg = std::fs::read_to_string(d.join("figures").join(format!("{f}.svg"))).expect("svg");
         assert!(svg.contains("<svg") && svg.contains("</svg>"), "{f}.svg");
         let csv = std::fs::read_to_string(d.join("figures").join(format!("{f}.csv"))).expect("csv");
@@ -56,7 +69,10 @@ fn ci_report_has_its_figures_fits_strengths_and_sph_comparison() {
             let p = p.as_f64().expect("number");
             let e = v["stderr"][k].as_f64().expect("stderr");
             assert!(p.is_finite(), "{fit}.{k} = {p}");
-            assert!(e.is_finite() && e > 0.0, "{fit}.{k} has no uncertainty: {e}");
+            assert!(
+                e.is_finite() && e > 0.0,
+                "{fit}.{k} has no uncertainty: {e}"
+            );
         }
     }
 

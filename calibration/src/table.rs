@@ -655,11 +655,35 @@ impl MaterialTable {
             "{CSV_MAGIC} format_version={}\n\
              # units: phi dimensionless (filling factor); all other columns in Pa\n\
              # *_std_Pa: 1-sigma uncertainty of the mean strength (0 = unknown)\n\
-             # interpolation: log-linear in strength between rows, clamped at the first/last row\n\
-             {PROVENANCE_PREFIX}{prov}\n{}\n",
+             # interpolation: log-linear in strength between rows, clamped at the first/last row\n",
             self.format_version,
-            CSV_COLUMNS.join(",")
         );
+        // Where each column came from, for a reader of the file (the JSON line is the record).
+        if let Some(p) = &self.provenance.profile {
+            out.push_str(&format!("# profile: {p}\n"));
+        }
+        for c in &self.provenance.columns {
+            let from = match (&c.fit, &c.law) {
+                (Some(f), _) => format!(
+                    "{} fit of {} ({} points, {} runs)",
+                    f.model,
+                    c.files.join(", "),
+                    f.points,
+                    c.runs
+                ),
+                (None, Some(l)) => format!("published law {l}"),
+                (None, None) => format!("raw rows of {}", c.files.join(", ")),
+            };
+            let range = match c.phi_measured {
+                Some([a, b]) => format!("; measured over phi {a:.3}-{b:.3}"),
+                None => String::new(),
+            };
+            out.push_str(&format!("# {}: {from}{range}\n", c.quantity.name()));
+        }
+        out.push_str(&format!(
+            "{PROVENANCE_PREFIX}{prov}\n{}\n",
+            CSV_COLUMNS.join(",")
+        ));
         for i in 0..self.phi.len() {
             let row: Vec<String> = self.columns().iter().map(|c| format!("{}", c[i])).collect();
             out.push_str(&row.join(","));

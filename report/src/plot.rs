@@ -471,7 +471,7 @@ pub fn ticks(lo: f64, hi: f64, log: bool) -> Vec<f64> {
             }
         }
     } else {
-        let raw = (hi - lo) / 6.0;
+        let raw = (hi - lo) / 7.0;
         if !(raw > 0.0 && raw.is_finite()) {
             return vec![lo];
         }

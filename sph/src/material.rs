@@ -498,6 +498,45 @@ pub fn check_k0_consistency(
 mod tests {
     use super::*;
 
+    /// A table whose shear column was measured over φ 0.30–0.45 and tensile over 0.20–0.50.
+    fn measured_table() -> MaterialTable {
+        let grid: Vec<f64> = (0..=40).map(|i| 0.15 + 0.01 * i as f64).collect();
+        let mut t = MaterialTable::from_published_laws(&grid);
+        for c in &mut t.provenance.columns {
+            c.phi_measured = Some(match c.quantity {
+                dustcal_calibration::table::Quantity::Shear => [0.30, 0.45],
+                dustcal_calibration::table::Quantity::Tensile => [0.20, 0.50],
+                dustcal_calibration::table::Quantity::Compressive => [0.15, 0.45],
+            });
+        }
+        t
+    }
+
+    #[test]
+    fn a_table_is_refused_outside_the_range_its_columns_were_measured_over() {
+        let t = measured_table();
+        // Inside the shear range: every model that reads a column passes.
+        for m in ShearModel::ALL {
+            assert!(table_coverage(&t, m, (0.35, 0.35)).is_ok(), "{m:?}");
+        }
+        // φ = 0.2: below the shear range, which B, C and D read; A reads no column.
+        assert!(table_coverage(&t, ShearModel::A, (0.2, 0.2)).is_ok());
+        let e = table_coverage(&t, ShearModel::B, (0.2, 0.2)).unwrap_err();
+        assert!(
+            e.contains("shear column") && e.contains("0.300–0.450"),
+            "{e}"
+        );
+        // A die compaction from 0.35 to 0.48: within shear's slack? no (0.45 + 0.005).
+        let e = table_coverage(&t, ShearModel::C, (0.35, 0.48)).unwrap_err();
+        assert!(e.contains("0.350–0.480"), "{e}");
+        // D reads every column: the compressive one ends at 0.45 too.
+        assert!(table_coverage(&t, ShearModel::D, (0.31, 0.455)).is_ok());
+        assert!(table_coverage(&t, ShearModel::D, (0.31, 0.46)).is_err());
+        // A published law (no measured range) always passes.
+        let p = MaterialTable::from_published_laws(&[0.2, 0.3, 0.4]);
+        assert!(table_coverage(&p, ShearModel::D, (0.1, 0.9)).is_ok());
+    }
+
     fn par(k_mode: KMode) -> SironoParams {
         SironoParams {
             rho_s: 2000.0,

@@ -242,7 +242,8 @@ pub fn write_table(p: &Profile, t: &TableStage, out: &Path) -> anyhow::Result<St
     }
     let step = t.phi_step;
     let lo = ((lo / step).floor() * step).max(step);
-    let hi = ((hi / step).ceil() * step).min(0.99);
+    // Below φ₂ = 0.58, where the Güttler form of Σ diverges (the close-packing limit).
+    let hi = ((hi / step).ceil() * step).min(laws::PHI_2 - step);
     let n = ((hi - lo) / step + 1e-9).floor() as usize;
     let grid: Vec<f64> = (0..=n)
         .map(|i| ((lo + i as f64 * step) * 1e9).round() / 1e9)

@@ -1,0 +1,180 @@
+//! `dustcal calibrate` on a test-sized profile (`tests/data/calibrate/profile.toml`): every
+//! stage runs; a calibration whose runs are all stopped mid-way (the checkpoint policy's
+//! step limit stands in for a Ctrl-C) and then resumed writes the same tables, fits,
+//! material table and SPH comparison as one that ran through; a finished calibration rerun
+//! does no work; bad profiles are refused with the field named.
+
+use std::path::{Path, PathBuf};
+
+use dustcal::calibrate::{CalibrateOptions, Finish, Profile, calibrate};
+use dustcal::checkpoint::Policy;
+
+const PROFILE: &str = "tests/data/calibrate/profile.toml";
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dustcal-calibrate-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn opts(out: &Path, checkpoint: Policy) -> CalibrateOptions {
+    CalibrateOptions {
+        profile: PROFILE.into(),
+        out: out.to_path_buf(),
+        threads: Some(2),
+        quiet: true,
+        checkpoint,
+        command: "dustcal calibrate (test)".into(),
+    }
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn manifest(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&read(&dir.join("calibrate.json"))).expect("manifest")
+}
+
+#[test]
+fn a_calibration_stopped_mid_run_resumes_to_the_tables_of_one_that_ran_through() {
+    let whole = tmp("whole");
+    let r = calibrate(&opts(&whole, Policy::default())).expect("calibrates");
+    assert!(matches!(r, Finish::Done { .. }), "{r:?}");
+
+    let part = tmp("part");
+    let stop = Policy {
+        stop_after_steps: Some(2_000),
+        ..Policy::default()
+    };
+    let r = calibrate(&opts(&part, stop)).expect("stops cleanly");
+    let Finish::Interrupted(msg) = r else {
+        panic!("every run stops after 2000 steps, so the calibration must stop: {r:?}")
+    };
+    assert!(msg.contains("sweeps"), "{msg}");
+    let m = manifest(&part);
+    let st = m["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "sweeps")
+        .unwrap();
+    assert_eq!(st["status"], "interrupted");
+    assert!(
+        !part.join("material.csv").exists(),
+        "no table before the sweeps finished"
+    );
+
+    let r = calibrate(&opts(&part, Policy::default())).expect("resumes");
+    assert!(matches!(r, Finish::Done { .. }), "{r:?}");
+    for f in [
+        "sweeps/tensile-bam/tensile.csv",
+        "sweeps/tensile-bam/runs.csv",
+        "sweeps/shear/shear.csv",
+        "sweeps/compression/compression.csv",
+        "phi-nc/phi_nc.csv",
+        "fits/fits.csv",
+        "fits/T.json",
+        "material.csv",
+        "sph/comparison.csv",
+    ] {
+        assert_eq!(
+            read(&whole.join(f)),
+            read(&part.join(f)),
+            "{f} differs between the resumed and the uninterrupted calibration"
+        );
+    }
+
+    // Every stage done, the report written with its figures, the SPH runs on this table.
+    let m = manifest(&part);
+    for s in m["stages"].as_array().unwrap() {
+        assert_eq!(s["status"], "done", "{s}");
+    }
+    let report = read(&part.join("REPORT.md"));
+    for fig in [
+        "tensile-fit",
+        "shear-fit",
+        "sph-strengths",
+        "sph-comparison",
+        "phi-nc",
+    ] {
+        assert!(
+            report.contains(&format!("](figures/{fig}.png)")),
+            "REPORT.md lacks {fig}"
+        );
+        assert!(part.join("figures").join(format!("{fig}.png")).exists());
+        assert!(part.join("figures").join(format!("{fig}.csv")).exists());
+    }
+    assert!(
+        report.contains("left out"),
+        "figures of sweeps not run are named as left out"
+    );
+    let cmp = read(&part.join("sph/comparison.csv"));
+    assert!(cmp.contains(",table,B,"), "{cmp}");
+    assert!(cmp.contains(",published,A,"), "{cmp}");
+
+    // A finished calibration rerun runs nothing: its sweep note says so.
+    calibrate(&opts(&part, Policy::default())).expect("reruns");
+    let m = manifest(&part);
+    let st = m["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "sweeps")
+        .unwrap();
+    assert!(
+        st["note"].as_str().unwrap().ends_with(", 0 ran"),
+        "{}",
+        st["note"]
+    );
+
+    // Another profile into the same directory is refused.
+    let mut other = opts(&part, Policy::default());
+    other.profile = "ci".into();
+    let e = calibrate(&other).unwrap_err().to_string();
+    assert!(e.contains("holds a calibration with profile tiny"), "{e}");
+
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&part);
+}
+
+fn bad_profile(edit: impl Fn(String) -> String) -> String {
+    let text = edit(read(Path::new(PROFILE)));
+    let p = std::env::temp_dir().join(format!("dustcal-bad-profile-{}.toml", std::process::id()));
+    std::fs::write(&p, text).unwrap();
+    let e = Profile::read(&p).unwrap_err().to_string();
+    let _ = std::fs::remove_file(&p);
+    e
+}
+
+#[test]
+fn bad_profiles_are_refused_with_the_field_named() {
+    let e = bad_profile(|t| t.replace("sweeps = [\"shear\"]", "sweeps = [\"sheer\"]"));
+    assert!(
+        e.contains("fits[1] (S).sweeps") && e.contains("\"sheer\""),
+        "{e}"
+    );
+    let e = bad_profile(|t| t.replace("model = \"guttler\"", "model = \"cubic\""));
+    assert!(
+        e.contains("fits[2] (Sigma).model") && e.contains("cubic"),
+        "{e}"
+    );
+    let e = bad_profile(|t| t.replace("shear = \"S\"", "shear = \"T\""));
+    assert!(
+        e.contains("table.shear") && e.contains("tensile fit"),
+        "{e}"
+    );
+    let e = bad_profile(|t| t.replace("models = [\"A\", \"B\"]", "models = [\"A\", \"E\"]"));
+    assert!(e.contains("sph.models") && e.contains("\"E\""), "{e}");
+    let e = bad_profile(|t| {
+        t.replace(
+            "weighting = \"relative\"\nphi_max = 0.45",
+            "weighting = \"magic\"\nphi_max = 0.45",
+        )
+    });
+    assert!(e.contains("weighting") && e.contains("magic"), "{e}");
+    let e = bad_profile(|t| t.replace("[table]", "[tables]"));
+    assert!(e.contains("unknown field") || e.contains("tables"), "{e}");
+    let e = Profile::find("no-such-profile").unwrap_err().to_string();
+    assert!(e.contains("--profile") && e.contains("smoke"), "{e}");
+}
