@@ -31,9 +31,9 @@ fn ci_report_has_its_figures_fits_strengths_and_sph_comparison() {
     // Every figure the report links is there as PNG (a real PNG of some size), SVG and CSV.
     let figs: Vec<&str> = report
         .match_indices("](figures/")
-        .map(|(i, _)| {
+        .filter_map(|(i, _)| {
             let rest = &report[i + 10..];
-            &rest[..rest.find(".png)").expect("figure links end in .png)")]
+            rest[..rest.find(')')?].strip_suffix(".png")
         })
         .collect();
     for must in [

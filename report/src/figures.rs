@@ -711,13 +711,12 @@ pub fn compression(c: &Calibration) -> Built {
         Axis::log("compressive strength Σ [kPa]"),
     );
     for (k, (v, g)) in t.group_by("variant")?.into_iter().enumerate() {
-        p.push(strength_points(
-            &g,
-            &format!("ours, {v}"),
-            "phi",
-            k,
-            MARKERS[k % 4],
-        )?);
+        // Variants of the compression sweep are named by the wall speed: v10 = 10 cm/s.
+        let label = match v.strip_prefix('v').and_then(|x| x.parse::<f64>().ok()) {
+            Some(speed) => format!("ours, wall at {speed} cm/s"),
+            None => format!("ours, {v}"),
+        };
+        p.push(strength_points(&g, &label, "phi", k, MARKERS[k % 4])?);
     }
     let r = phi_range(&[&t]);
     if let Some(f) = c.fit("Sigma")

@@ -455,16 +455,22 @@ pub fn ticks(lo: f64, hi: f64, log: bool) -> Vec<f64> {
     let mut out = Vec::new();
     if log {
         let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
-        let mults: &[f64] = if b - a <= 1 {
-            &[1.0, 1.5, 2.0, 3.0, 5.0, 7.0]
-        } else if b - a <= 3 {
-            &[1.0, 2.0, 5.0]
+        let decades = (hi / lo).log10();
+        let mults: &[f64] = if decades <= 0.9 {
+            &[1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 7.0]
+        } else if decades <= 2.5 {
+            &[1.0, 2.0, 3.0, 5.0]
+        } else if decades <= 4.0 {
+            &[1.0, 3.0]
         } else {
             &[1.0]
         };
         for d in a..=b {
             for m in mults {
-                let v = m * 10f64.powi(d);
+                // Rounded to 12 digits: 7 × 10⁻¹ is 0.7, not 0.7000000000000001.
+                let v: f64 = format!("{:.11e}", m * 10f64.powi(d))
+                    .parse()
+                    .unwrap_or(m * 10f64.powi(d));
                 if v >= lo * (1.0 - 1e-9) && v <= hi * (1.0 + 1e-9) {
                     out.push(v);
                 }
@@ -836,8 +842,16 @@ mod tests {
 
     #[test]
     fn log_ticks_are_decades_or_1_2_5() {
-        assert_eq!(ticks(50.0, 2e5, true), vec![100.0, 1000.0, 1e4, 1e5]);
-        assert_eq!(ticks(90.0, 1100.0, true), vec![100.0, 200.0, 500.0, 1000.0]);
+        assert_eq!(
+            ticks(50.0, 2e5, true),
+            vec![100.0, 300.0, 1000.0, 3000.0, 1e4, 3e4, 1e5]
+        );
+        assert_eq!(
+            ticks(90.0, 1100.0, true),
+            vec![100.0, 200.0, 300.0, 500.0, 1000.0]
+        );
+        assert_eq!(ticks(0.7, 4.6, true), vec![0.7, 1.0, 1.5, 2.0, 3.0, 4.0]);
+        assert_eq!(ticks(1e-3, 1e5, true).len(), 9);
     }
 
     #[test]

@@ -105,7 +105,11 @@ fn sweep_record(_name: &str, stage: &profile::SweepStage, f: &SweepFile) -> Swee
         profile: prof,
         kind: f.kind().to_string(),
         seeds,
-        sizes: format!("{sizes}; {} runs", runs.len()),
+        sizes: format!(
+            "{sizes}; {} run{}",
+            runs.len(),
+            if runs.len() == 1 { "" } else { "s" }
+        ),
     }
 }
 
