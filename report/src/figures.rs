@@ -886,6 +886,131 @@ pub fn sph_comparison(c: &Calibration) -> Built {
     })
 }
 
+/// Plastic strain over the particles at the end of an SPH run, for the scenes whose runs
+/// wrote their final state: model A (published laws) beside B and C (this run's table).
+pub fn sph_fields(c: &Calibration) -> Built {
+    let (name, title) = (
+        "sph-fields",
+        "SPH field pictures: plastic strain at the end of the run",
+    );
+    let Ok(rd) = std::fs::read_dir(c.dir.join("sph")) else {
+        return skipped(name, title, "the profile ran no SPH scene");
+    };
+    let mut scenes: Vec<String> = rd
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .collect();
+    scenes.sort();
+    let runs = [("published", "A"), ("table", "B"), ("table", "C")];
+    let mut panels = Vec::new();
+    let mut used = Vec::new();
+    for scene in &scenes {
+        let mut fields = Vec::new();
+        for (src, m) in runs {
+            let p = c
+                .dir
+                .join("sph")
+                .join(scene)
+                .join(src)
+                .join(m)
+                .join("final_state.csv");
+            if let Ok(t) = Csv::read(&p) {
+                fields.push((src, m, t));
+                used.push(format!("`sph/{scene}/{src}/{m}/final_state.csv`"));
+            }
+        }
+        if fields.is_empty() {
+            continue;
+        }
+        // A slab through the middle of a 3D body (the whole body in 2D, where z = 0).
+        let zmax = fields
+            .iter()
+            .flat_map(|f| f.2.f64s("z_m").unwrap_or_default())
+            .fold(f64::NEG_INFINITY, f64::max);
+        let zmin = fields
+            .iter()
+            .flat_map(|f| f.2.f64s("z_m").unwrap_or_default())
+            .fold(f64::INFINITY, f64::min);
+        let (zmid, half) = (0.5 * (zmin + zmax), 0.1 * (zmax - zmin));
+        let mut all = Vec::new();
+        for (src, m, t) in &fields {
+            let (x, y, z, e) = (
+                t.f64s("x_m")?,
+                t.f64s("y_m")?,
+                t.f64s("z_m")?,
+                t.f64s("plastic_strain")?,
+            );
+            let keep: Vec<usize> = (0..x.len())
+                .filter(|&i| (z[i] - zmid).abs() <= half)
+                .collect();
+            all.push((
+                format!("{scene}: model {m} ({src})"),
+                keep.iter().map(|&i| x[i] * 1e3).collect::<Vec<f64>>(),
+                keep.iter().map(|&i| y[i] * 1e3).collect::<Vec<f64>>(),
+                keep.iter().map(|&i| e[i]).collect::<Vec<f64>>(),
+            ));
+        }
+        let emax = all
+            .iter()
+            .flat_map(|a| a.3.iter().copied())
+            .fold(0.0, f64::max)
+            .max(1e-12);
+        let span = |v: &dyn Fn(&(String, Vec<f64>, Vec<f64>, Vec<f64>)) -> &Vec<f64>| {
+            all.iter()
+                .flat_map(|a| v(a).iter().copied())
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+                    (lo.min(x), hi.max(x))
+                })
+        };
+        let (x0, x1) = span(&|a| &a.1);
+        let (y0, y1) = span(&|a| &a.2);
+        // Equal scales on both axes (the chart area is about 1.48 times as wide as high).
+        let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+        let half_w = (0.55 * (x1 - x0)).max(0.55 * (y1 - y0) * 1.48);
+        let half_h = half_w / 1.48;
+        for (label, x, y, e) in all {
+            let mut p = Panel::new(
+                label.clone(),
+                Axis::linear("x [mm]").with_range(cx - half_w, cx + half_w),
+                Axis::linear("y [mm]").with_range(cy - half_h, cy + half_h),
+            );
+            p.push(Series::field(
+                label,
+                x,
+                y,
+                e,
+                "plastic strain [-]",
+                (0.0, emax),
+            ));
+            panels.push(p);
+        }
+    }
+    if panels.is_empty() {
+        return skipped(
+            name,
+            title,
+            "no SPH run wrote its final state (set `output.final_state = true` in a scene of the profile)",
+        );
+    }
+    Ok(Outcome::Drawn {
+        figure: Figure {
+            name: name.into(),
+            title: title.into(),
+            footer: c.footer(&[]),
+            columns: 3.min(panels.len()),
+            panels,
+        },
+        caption: format!(
+            "The particles at the end of each SPH run that wrote its final state, coloured by the \
+             accumulated plastic strain (one colour scale per scene; a slab of 20 % of the thickness \
+             through the middle of a 3D body): model A with the published laws against B and C with \
+             this run's table. Data: {}.",
+            used.join(", ")
+        ),
+    })
+}
+
 /// Dissipated energy by channel and broken contacts during a pull ([P] Fig. 9).
 pub fn dissipation(c: &Calibration) -> Built {
     let (name, title) = (
@@ -982,5 +1107,6 @@ pub fn all(c: &Calibration) -> Vec<Built> {
         compression(c),
         sph_strengths(c),
         sph_comparison(c),
+        sph_fields(c),
     ]
 }

@@ -83,6 +83,9 @@ pub enum Style {
     Dotted,
     /// Bars from the axis floor to y, at x positions (categories).
     Bars,
+    /// Small dots coloured by the series' `z` (a field over particle positions), with a
+    /// colour bar in the legend column.
+    Field,
 }
 
 /// Marker shapes, for series that must be told apart without colour.
@@ -106,6 +109,10 @@ pub struct Series {
     /// Palette index (default: the series' position in its panel).
     pub color: Option<usize>,
     pub marker: Marker,
+    /// The coloured quantity of a [`Style::Field`] series, its label and colour range.
+    pub z: Option<Vec<f64>>,
+    pub z_label: String,
+    pub z_range: Option<(f64, f64)>,
 }
 
 impl Series {
@@ -118,7 +125,25 @@ impl Series {
             y_err: None,
             color: None,
             marker: Marker::Circle,
+            z: None,
+            z_label: String::new(),
+            z_range: None,
         }
+    }
+    /// A field: dots at (x, y) coloured by z over `range` (viridis, low = dark).
+    pub fn field(
+        name: impl Into<String>,
+        x: Vec<f64>,
+        y: Vec<f64>,
+        z: Vec<f64>,
+        z_label: impl Into<String>,
+        range: (f64, f64),
+    ) -> Self {
+        let mut s = Self::new(name, Style::Field, x, y);
+        s.z = Some(z);
+        s.z_label = z_label.into();
+        s.z_range = Some(range);
+        s
     }
     pub fn with_err(mut self, e: Vec<f64>) -> Self {
         self.y_err = Some(e);
@@ -270,8 +295,10 @@ impl Figure {
     pub fn to_csv(&self) -> Result<String, ReportError> {
         let mut w = csv::Writer::from_writer(Vec::new());
         let err = |e: csv::Error| ReportError::Csv(self.name.clone(), e.to_string());
-        w.write_record(["panel", "series", "x", "y", "y_err", "x_label", "y_label"])
-            .map_err(err)?;
+        w.write_record([
+            "panel", "series", "x", "y", "y_err", "z", "x_label", "y_label", "z_label",
+        ])
+        .map_err(err)?;
         for p in &self.panels {
             for s in &p.series {
                 for (i, (&x, &y)) in s.x.iter().zip(&s.y).enumerate() {
@@ -288,14 +315,21 @@ impl Figure {
                             .unwrap_or_else(|| x.to_string()),
                         None => x.to_string(),
                     };
+                    let z =
+                        s.z.as_ref()
+                            .and_then(|z| z.get(i))
+                            .map(|v| v.to_string())
+                            .unwrap_or_default();
                     w.write_record([
                         p.title.as_str(),
                         s.name.as_str(),
                         &x_text,
                         &y.to_string(),
                         &e,
+                        &z,
                         &p.x.label,
                         &p.y.label,
+                        &s.z_label,
                     ])
                     .map_err(err)?;
                 }
@@ -374,6 +408,29 @@ fn wrap(text: &str, width: usize) -> Vec<String> {
 /// The legend of a panel in its own column: a glyph and the series name (wrapped).
 fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> Result<(), String> {
     let mut y = 48;
+    if let Some(s) = p.series.iter().find(|s| s.style == Style::Field) {
+        // A colour bar: 160 px from the top of the range down to its bottom.
+        let (z0, z1) = s.z_range.unwrap_or((0.0, 1.0));
+        for line in wrap(&s.z_label, 30) {
+            area.draw(&Text::new(line, (6, y), (FONT, 12).into_font()))
+                .map_err(|e| e.to_string())?;
+            y += 15;
+        }
+        let h = 160;
+        for k in 0..h {
+            let t = 1.0 - k as f64 / (h - 1) as f64;
+            area.draw(&Rectangle::new(
+                [(8, y + k), (26, y + k + 1)],
+                viridis(t).filled(),
+            ))
+            .map_err(|e| e.to_string())?;
+        }
+        for (label, at) in [(tick_label(z1), y), (tick_label(z0), y + h - 12)] {
+            area.draw(&Text::new(label, (32, at), (FONT, 12).into_font()))
+                .map_err(|e| e.to_string())?;
+        }
+        return Ok(());
+    }
     for (k, s) in p.series.iter().enumerate() {
         let color = PALETTE[s.color.unwrap_or(k) % PALETTE.len()];
         area.draw(&Glyph {
@@ -678,6 +735,28 @@ where
             chart.draw_series(bars).map_err(|x| e(&x))?;
         }
         match s.style {
+            Style::Field => {
+                let zs = s.z.clone().unwrap_or_default();
+                let (z0, z1) = s.z_range.unwrap_or((0.0, 1.0));
+                // Dots large enough to read a coarse field, small enough not to merge.
+                let r = match s.x.len() {
+                    0..500 => 4,
+                    500..3000 => 3,
+                    _ => 2,
+                };
+                chart
+                    .draw_series(
+                        s.x.iter()
+                            .zip(&s.y)
+                            .zip(&zs)
+                            .filter(|((x, y), _)| inside(**x, **y))
+                            .map(|((&x, &y), &z)| {
+                                let t = if z1 > z0 { (z - z0) / (z1 - z0) } else { 0.5 };
+                                Circle::new((x, y), r, viridis(t).filled())
+                            }),
+                    )
+                    .map_err(|x| e(&x))?;
+            }
             Style::Points | Style::PointsLine => {
                 let m = s.marker;
                 chart
@@ -709,6 +788,28 @@ where
         }
     }
     Ok(())
+}
+
+/// The viridis colour map at t ∈ [0, 1] (linear between five of its stops).
+pub fn viridis(t: f64) -> RGBColor {
+    const STOPS: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let u = t * 4.0;
+    let i = (u.floor() as usize).min(3);
+    let f = u - i as f64;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    let c = |x: f64, y: f64| (x + f * (y - x)).round() as u8;
+    RGBColor(c(a.0, b.0), c(a.1, b.1), c(a.2, b.2))
 }
 
 /// Runs of consecutive points inside the plot range.
@@ -815,7 +916,9 @@ impl<DB: DrawingBackend> Drawable<DB> for Glyph {
                     true,
                 );
             }
-            Style::Points => return draw_marker(b, self.marker, (x + 10, y), self.color),
+            Style::Points | Style::Field => {
+                return draw_marker(b, self.marker, (x + 10, y), self.color);
+            }
         };
         for &(u, v) in dashes {
             b.draw_line((x + u, y), (x + v, y), &line)?;

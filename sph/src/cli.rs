@@ -166,6 +166,9 @@ fn with_threads<T: Send>(
 pub fn write_run(dir: &Path, res: &RunResult) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_atomic(&dir.join("series.csv"), &res.series.to_csv()?)?;
+    if let Some(f) = &res.final_state {
+        write_atomic(&dir.join("final_state.csv"), &f.to_csv()?)?;
+    }
     let json = serde_json::to_string_pretty(&Value::Object(res.summary.clone()))?;
     write_atomic(&dir.join("summary.json"), json.as_bytes())?;
     Ok(())

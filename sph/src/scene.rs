@@ -11,7 +11,7 @@ use crate::sim::{Effects, Numerics};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// Scene kinds (sph-model §3.2).
+/// Scene kinds (continuum.md §3.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SceneKind {
@@ -28,7 +28,7 @@ pub enum SceneKind {
     SimpleShear,
 }
 
-/// What to do when the K0-versus-Σ check fails (sph-model §4.2).
+/// What to do when the K0-versus-Σ check fails (continuum.md §4.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum CheckMode {
@@ -154,6 +154,8 @@ pub struct OutputSpec {
     pub series_every: u64,
     /// VTK snapshot every this many steps (0 = none).
     pub vtk_every: u64,
+    /// Write `final_state.csv`: every free particle at the end of the run.
+    pub final_state: bool,
 }
 
 impl Default for OutputSpec {
@@ -161,6 +163,7 @@ impl Default for OutputSpec {
         Self {
             series_every: 20,
             vtk_every: 0,
+            final_state: false,
         }
     }
 }

@@ -1,4 +1,4 @@
-//! Scene builders and runners (sph-model §3.2): S1 die compaction, S2a unconfined
+//! Scene builders and runners (continuum.md §3.2): S1 die compaction, S2a unconfined
 //! compression, S2b Brazilian disk, S3 wall impact, and the T10 simple-shear box.
 
 use crate::checkpoint::{Checkpointer, SimState, state_of};
@@ -23,11 +23,14 @@ pub struct RunResult {
     pub summary: Map<String, Value>,
     /// Time series.
     pub series: Series,
+    /// The free particles at the end of the run (`[output] final_state = true`).
+    pub final_state: Option<Series>,
 }
 
 /// The keys every scene's summary ends with (particles, steps, simulated and wall time,
 /// the wall time summed over resumed sessions), and the result.
 fn finish_run<const D: usize>(
+    sc: &Scene,
     sim: &Sim<D>,
     mut sum: Map<String, Value>,
     series: Series,
@@ -44,7 +47,43 @@ fn finish_run<const D: usize>(
     RunResult {
         summary: sum,
         series,
+        final_state: sc.output.final_state.then(|| final_state(sim)),
     }
+}
+
+/// Position, φ, pressure, von Mises stress, plastic strain and velocity of every free
+/// particle (SI units; z = 0 in 2D): the field pictures of a report.
+fn final_state<const D: usize>(sim: &Sim<D>) -> Series {
+    let mut s = Series::new(&[
+        "x_m",
+        "y_m",
+        "z_m",
+        "phi",
+        "pressure_Pa",
+        "von_mises_Pa",
+        "plastic_strain",
+        "vx_m_s",
+        "vy_m_s",
+        "vz_m_s",
+    ]);
+    let rho_s = sim.material.rho_s();
+    let p = &sim.p;
+    for i in 0..p.n_free {
+        let (x, v) = (p.x[i], p.v[i]);
+        s.push(vec![
+            x[0],
+            x[1],
+            x[2],
+            p.rho[i] / rho_s,
+            p.p[i],
+            crate::constitutive::von_mises(&p.s[i]),
+            p.eps_p[i],
+            v[0],
+            v[1],
+            v[2],
+        ]);
+    }
+    s
 }
 
 /// Largest number of steps of one run (guards against a stalled run).
@@ -417,7 +456,7 @@ fn unconfined<const D: usize>(
     sum.insert("plateau_over_expected".into(), json!(plateau_pa / expected));
     sum.insert("strain_end".into(), json!(u.strain_end));
     work_keys(&mut sum, eu, &e, &[]);
-    Ok(finish_run(&sim, sum, series, ck, start))
+    Ok(finish_run(sc, &sim, sum, series, ck, start))
 }
 
 /// S1: die compaction by a piston in a periodic column (uniaxial strain).
@@ -462,7 +501,7 @@ fn die<const D: usize>(
     ]);
     let expected = |phi: f64| {
         let st = strengths_at(&mat, phi).expect("scenes use the Sirono material");
-        // sph-model §3.2 S1: P = Σ + (2/3) Y once both limits are active.
+        // continuum.md §3.2 S1: P = Σ + (2/3) Y once both limits are active.
         st.sigma + 2.0 / 3.0 * fresh_yield(&mat, phi)
     };
     let mut reports: Vec<Option<(f64, f64)>> = vec![None; d.report_phi.len()];
@@ -597,7 +636,7 @@ fn die<const D: usize>(
         ("wall_work", sim.wall_work),
     ];
     work_keys(&mut sum, eu, &e, &extra);
-    Ok(finish_run(&sim, sum, series, ck, start))
+    Ok(finish_run(sc, &sim, sum, series, ck, start))
 }
 
 /// S2b: Brazilian disk (2D plane strain) between flat frictionless platens.
@@ -704,7 +743,7 @@ fn brazilian<const D: usize>(
         "distributed shear"
     };
     let pd = std::f64::consts::PI * b.diameter_m;
-    // Plane strain, ν = 2/7: √(3J2) = 3.49 · 2F/(πD) at the centre (sph-model §3.2 S2).
+    // Plane strain, ν = 2/7: √(3J2) = 3.49 · 2F/(πD) at the centre (continuum.md §3.2 S2).
     let factor = {
         let nu = 2.0 / 7.0;
         let (sx, sy): (f64, f64) = (1.0, -3.0);
@@ -735,7 +774,7 @@ fn brazilian<const D: usize>(
     sum.insert("plastic_strain_centre".into(), json!(eps_centre));
     sum.insert("plastic_strain_platens".into(), json!(eps_platen));
     sum.insert("tension_yielded_particles".into(), json!(n_tension));
-    Ok(finish_run(&sim, sum, series, ck, start))
+    Ok(finish_run(sc, &sim, sum, series, ck, start))
 }
 
 /// S3: aggregate (sphere in 3D, disk in 2D) hitting a rigid mirror wall.
@@ -958,11 +997,13 @@ fn impact<const D: usize>(
     Ok(RunResult {
         summary: sum,
         series,
+        // One simulation per case: no single final state.
+        final_state: None,
     })
 }
 
 /// T10: constant-volume simple shear of a periodic layer between driven no-slip plates
-/// (sph-model §5 T10). The plates stay at fixed height (constant volume), the top one moves
+/// (continuum.md §5 T10). The plates stay at fixed height (constant volume), the top one moves
 /// at +v and the bottom one at −v along x; the initial velocity is the linear profile, so the
 /// run starts without a shear wave. Under von Mises the plateau shear traction is the
 /// pure-shear yield stress k = Y/√3.
@@ -1071,7 +1112,7 @@ fn shear<const D: usize>(
         "shear_strength_md_Pa".into(),
         json!(dustcal_calibration::laws::shear_md_pa(sh.phi)),
     );
-    // Von Mises: the pure-shear yield stress is Y/√3 (sph-model §1.5).
+    // Von Mises: the pure-shear yield stress is Y/√3 (continuum.md §1.5).
     sum.insert("expected_plateau_shear_stress_Pa".into(), json!(expected));
     sum.insert(
         "plateau_shear_stress_Pa".into(),
@@ -1089,5 +1130,5 @@ fn shear<const D: usize>(
     sum.insert("strain_end".into(), json!(sh.strain_end));
     sum.insert("phi_final_mean".into(), json!(dg::mean_phi(&sim.p, rho_s)));
     work_keys(&mut sum, eu, &e, &[("wall_work", sim.wall_work)]);
-    Ok(finish_run(&sim, sum, series, ck, start))
+    Ok(finish_run(sc, &sim, sum, series, ck, start))
 }
