@@ -1,5 +1,5 @@
 //! The set of effects a scene calls for, and the choice of the force kernel specialised
-//! for exactly that set (DESIGN.md "Effects a scene calls for").
+//! for exactly that set (docs/engine.md "Effects a scene calls for").
 //!
 //! The tangential springs, normal damping, glue and the energy ledger are compile-time
 //! parameters of the pair and wall kernels ([`crate::kernel`]): one `match` per step
@@ -26,7 +26,7 @@ impl Spring {
     }
 }
 
-/// Normal damping model (md-model §2).
+/// Normal damping model (model.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Damping {
@@ -37,7 +37,7 @@ pub enum Damping {
     Constant,
 }
 
-/// What the stored overlap of a new contact starts at (md-model §8.1).
+/// What the stored overlap of a new contact starts at (model.md §8.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DampingStart {
@@ -47,7 +47,7 @@ pub enum DampingStart {
     Zero,
 }
 
-/// Where the glue factor κ is evaluated (paper §4.1; md-model §4.5, §10.1).
+/// Where the glue factor κ is evaluated (paper §4.1; model.md §4.5, §10.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GlueReference {
@@ -123,7 +123,7 @@ pub struct Effects {
     pub twisting: Spring,
     pub damping: Damping,
     pub damping_start: DampingStart,
-    /// Gravity along −y, g = 981 cm s⁻² (md-model §1.1).
+    /// Gravity along −y, g = 981 cm s⁻² (model.md §1.1).
     pub gravity: bool,
     /// Energy ledger by channel (costs a potential-energy evaluation per contact).
     pub ledger: bool,

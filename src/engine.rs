@@ -1,5 +1,5 @@
 //! The simulation: grain state, walls, contact lists and the velocity-Verlet step
-//! (md-model §5.1).
+//! (model.md §5.1).
 //!
 //! One step: predictor x^{n+1} = x^n + Δt v^n + ½Δt² F^n/m; walls advance; the Verlet
 //! list is rebuilt if some grain or wall moved half the skin; the kernels rotate the
@@ -30,11 +30,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 type V3 = Vector3<f64>;
 
-/// Gravitational acceleration [cm s⁻²] along −y (md-model §1.1).
+/// Gravitational acceleration [cm s⁻²] along −y (model.md §1.1).
 pub const GRAVITY_CM_S2: f64 = 981.0;
-/// Largest allowed Δt as a fraction of the sliding period (md-model §5.2).
+/// Largest allowed Δt as a fraction of the sliding period (model.md §5.2).
 pub const MAX_DT_FRACTION: f64 = 0.05;
-/// Default Δt as a fraction of the sliding period (md-model §5.2: P_slide/40).
+/// Default Δt as a fraction of the sliding period (model.md §5.2: P_slide/40).
 pub const DEFAULT_DT_FRACTION: f64 = 1.0 / 40.0;
 /// Default Verlet skin in grain radii.
 pub const DEFAULT_SKIN_RADII: f64 = 0.1;
@@ -51,7 +51,7 @@ fn grain_chunk(grains: usize) -> usize {
 }
 
 /// The shortest contact period that bounds Δt: the sliding period P_slide, or the normal
-/// period T_n when the sliding spring is made soft (md-model §5.2 assumes sliding is the
+/// period T_n when the sliding spring is made soft (model.md §5.2 assumes sliding is the
 /// fastest mode, which holds for the paper's m_s = 2.5).
 pub fn stability_period(material: &Material) -> f64 {
     material.sliding_period.min(material.normal_period)
@@ -86,7 +86,7 @@ pub fn time_step(material: &Material, fraction: f64) -> Result<f64, InputError> 
         return Err(InputError::invalid(
             "integrator.dt_fraction",
             format!(
-                "{fraction} exceeds the stability limit {MAX_DT_FRACTION} of the sliding period P_slide = {:.3e} s (md-model §5.2): use at most 0.05, default 0.025",
+                "{fraction} exceeds the stability limit {MAX_DT_FRACTION} of the sliding period P_slide = {:.3e} s (docs/model.md §5.2): use at most 0.05, default 0.025",
                 material.sliding_period
             ),
         ));
@@ -168,7 +168,7 @@ fn step_ctx<'c>(
     }
 }
 
-/// What the predictor reads (md-model §5.1 step 1).
+/// What the predictor reads (model.md §5.1 step 1).
 struct Predictor<'a> {
     vel: &'a [V3],
     omega: &'a [V3],
@@ -242,7 +242,7 @@ struct Gather<'a> {
 impl Gather<'_> {
     /// Completes the sums of the grains `first..first + fs.len()` in a fixed order (what
     /// the kernel summed in `fs`/`ts`, then their far j sides, then their walls) and, with
-    /// `correct`, applies the velocity-Verlet corrector to each (md-model §5.1 step 5).
+    /// `correct`, applies the velocity-Verlet corrector to each (model.md §5.1 step 5).
     fn grains(&self, first: usize, fs: &mut [V3], ts: &mut [V3], vs: &mut [V3], ws: &mut [V3]) {
         let dt = self.dt;
         for (o, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
@@ -704,7 +704,7 @@ pub struct Simulation {
     ref_walls: Vec<V3>,
     pub rebuilds: u64,
     pub ledger: Ledger,
-    /// Global velocity damping factor per step (sample preparation only, md-model §5.3).
+    /// Global velocity damping factor per step (sample preparation only, model.md §5.3).
     pub velocity_damping: Option<f64>,
     external_power: f64,
     pub last_tally: Tally,
@@ -740,7 +740,7 @@ impl Simulation {
             return Err(InputError::invalid(
                 "integrator.dt",
                 format!(
-                    "Δt = {dt:e} s exceeds 0.05 of the shortest contact period min(P_slide, T_n) = {:e} s (md-model §5.2)",
+                    "Δt = {dt:e} s exceeds 0.05 of the shortest contact period min(P_slide, T_n) = {:e} s (docs/model.md §5.2)",
                     stability_period(&material)
                 ),
             )
@@ -953,7 +953,7 @@ impl Simulation {
     }
 
     /// Deletes every contact and re-detects them at d < 2r with relaxed springs
-    /// (md-model §7.1): stretched bonds in (2r, 2r + δ_c) are lost.
+    /// (model.md §7.1): stretched bonds in (2r, 2r + δ_c) are lost.
     pub fn reset_contacts(&mut self) -> Result<(), RunError> {
         let mut s = self.to_sample(Default::default());
         s.detect_contacts(self.material.radius);
@@ -1098,7 +1098,7 @@ impl Simulation {
     /// Completes the per-grain sums in a fixed order: the pair kernel left gravity plus
     /// the grain's own (i-side) pair forces in `force_new`/`torque_new`; this adds the
     /// pairs where the grain is j, then its wall contacts. With `correct`, the same pass
-    /// applies the velocity-Verlet corrector (md-model §5.1 step 5) to each grain as soon
+    /// applies the velocity-Verlet corrector (model.md §5.1 step 5) to each grain as soon
     /// as its new force is complete (one parallel pass instead of two per step).
     fn gather(&mut self, correct: bool) {
         let (p, wl) = (&self.pairs, &self.wall_list);
@@ -1207,7 +1207,7 @@ impl Simulation {
         }
     }
 
-    /// Predictor (md-model §5.1 step 1), fused with the largest squared displacement
+    /// Predictor (model.md §5.1 step 1), fused with the largest squared displacement
     /// since the last rebuild and with the per-grain rotation record the kernels read
     /// (one parallel pass). Returns that displacement (+∞ for a non-finite position).
     fn predict(&mut self) -> f64 {

@@ -104,7 +104,7 @@ pub struct Ctx<'a> {
 
 impl Ctx<'_> {
     /// Squared centre distances at which a pair touches, (2r)², and breaks, (2r + δ_c)²
-    /// (md-model §2 hysteresis) [cm²].
+    /// (model.md §2 hysteresis) [cm²].
     #[inline(always)]
     fn contact_range2(&self) -> (f64, f64) {
         let reach = 2.0 * self.radius + self.pair.delta_c;
@@ -225,7 +225,7 @@ fn pair_chunk_avx2<const R: u8, const S: u8, const T: u8, const D: bool, const L
     pair_chunk::<R, S, T, D, L>(c, ch)
 }
 
-/// Evaluates every pair of a chunk (md-model §2–3); returns the chunk's tally.
+/// Evaluates every pair of a chunk (model.md §2–3); returns the chunk's tally.
 #[inline(always)]
 pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(
     c: &Ctx,
@@ -361,7 +361,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                         }
                     } else {
                         // Grain j > i is in this chunk and not yet summed as an i
-                        // (md-model §5.1: Newton's third law, f_j = -f_i).
+                        // (model.md §5.1: Newton's third law, f_j = -f_i).
                         ch.grain_force[j - g0] -= f;
                         if torques {
                             ch.grain_torque[j - g0] += tj;
@@ -380,7 +380,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
 }
 
 /// The normal damping force of contact `k` with overlap `delta` and contact radius `a`:
-/// F_d = (c_v a + c) v_n, v_n from the backward difference of δ (md-model §2); stores δ
+/// F_d = (c_v a + c) v_n, v_n from the backward difference of δ (model.md §2); stores δ
 /// for the next step and, with the ledger, books the damping work.
 #[inline(always)]
 fn damping<const L: bool>(
@@ -414,7 +414,7 @@ enum Outcome {
     Force(V3, V3, V3),
 }
 
-/// One pair on the scalar path (md-model §2–3): makes, breaks or updates the contact's
+/// One pair on the scalar path (model.md §2–3): makes, breaks or updates the contact's
 /// state and books the ledger.
 #[inline(always)]
 fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(
@@ -438,7 +438,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
         if d2 >= touch2 {
             return Outcome::Idle;
         }
-        // Contact made on touching, d < 2r (md-model §2 hysteresis).
+        // Contact made on touching, d < 2r (model.md §2 hysteresis).
         created = true;
         ch.active[k] = true;
         t.made += 1;
@@ -461,7 +461,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
             }
         }
     } else if d2 > reach2 {
-        // Broken beyond 2r + δ_c: book the potential left in the bond (md-model §3.6).
+        // Broken beyond 2r + δ_c: book the potential left in the bond (model.md §3.6).
         ch.active[k] = false;
         t.broken += 1;
         if L {
@@ -497,7 +497,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
         } else {
             // A moving glue plate (or a grain crossing the glue zone) changes κ at
             // fixed δ: the work of the glue field is U₀ Δκ (the force κF₀ has no
-            // −U₀∇κ term, md-model §10.1).
+            // −U₀∇κ term, model.md §10.1).
             t.w_glue += (kappa - ch.kappa[k]) * u0;
         }
         ch.kappa[k] = kappa;
@@ -515,7 +515,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
             n2 = pointers::apply(&c.rot[j].matrix(), &n2);
         }
         // Inelastic limits, sliding first, then rolling on the corrected pointers
-        // (md-model §3.5); each dissipates k ξ_crit × slip, the work of the yield
+        // (model.md §3.5); each dissipates k ξ_crit × slip, the work of the yield
         // force, which matches the trapezoidal work of the integrator.
         let (mut z, mut dn_n) = (V3::zeros(), 0.0);
         if S > 0 {
@@ -671,7 +671,7 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     let scale = kappa * c.normal_modifier;
     let mut fn_ = scale * jkr::force_s4(&c.pair, s_a);
     if D {
-        // F += c a v_n, v_n from the backward difference of δ (md-model §2).
+        // F += c a v_n, v_n from the backward difference of δ (model.md §2).
         let stored = F4(std::array::from_fn(|l| ch.stored[k0 + l]));
         let vn = (delta - stored) / c.dt;
         fn_ = fn_ + (c.damp_visco * a + c.damp_constant) * vn;
@@ -751,7 +751,7 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     }
 }
 
-/// The wall contacts (md-model §4.2), all in one chunk.
+/// The wall contacts (model.md §4.2), all in one chunk.
 pub struct WallChunk<'a> {
     /// (grain, wall) pairs.
     pub pw: &'a [[u32; 2]],
@@ -768,7 +768,7 @@ pub struct WallChunk<'a> {
     /// Force on the grain, damping included.
     pub force: &'a mut [V3],
     pub torque: &'a mut [V3],
-    /// Force on the wall, damping excluded (md-model §4.3).
+    /// Force on the wall, damping excluded (model.md §4.3).
     pub record: &'a mut [V3],
 }
 
@@ -784,7 +784,7 @@ pub struct WallView {
 }
 
 /// Evaluates the wall contacts; a grain found behind a wall is returned as an error
-/// (grain, wall) instead of being pulled through (md-model §8.3).
+/// (grain, wall) instead of being pulled through (model.md §8.3).
 pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L: bool>(
     c: &Ctx,
     walls: &[WallView],

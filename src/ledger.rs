@@ -1,4 +1,4 @@
-//! The energy ledger (md-model §3.6): mechanical energy by part, dissipated energy by
+//! The energy ledger (model.md §3.6): mechanical energy by part, dissipated energy by
 //! channel and the work of prescribed motion. All sums are in erg; summaries convert to
 //! units of F_c δ_c and to J.
 //!

@@ -20,6 +20,7 @@ pub mod walls;
 
 pub mod calibrate;
 pub mod experiment;
+pub mod study;
 pub mod sweep;
 
 pub mod generate;

@@ -96,6 +96,9 @@ enum Command {
         #[command(flatten)]
         ckpt: CheckpointArgs,
     },
+    /// Studies of the engine: `dustcal study accuracy` maps what accuracy costs in time.
+    #[command(subcommand)]
+    Study(StudyCommand),
     /// Write DIR/REPORT.md and its figures (SVG, PNG and CSV under DIR/figures) from a
     /// calibration directory.
     Report {
@@ -109,6 +112,32 @@ enum Command {
     /// Run a porous-SPH scene (`dustcal sph SCENE.toml --out DIR`), or compare shear
     /// models on it (`dustcal sph compare SCENE.toml --models A,B,C,D --out DIR`).
     Sph(SphCommand),
+}
+
+#[derive(Subcommand)]
+enum StudyCommand {
+    /// For every knob of a study file, a ladder of settings on the same samples: deviation
+    /// from the finest rung, seed and trajectory scatter, CPU time; DIR/REPORT.md with the
+    /// error-against-cost figure. Resumes like a sweep.
+    #[command(
+        after_help = "Examples:\n  dustcal study accuracy --profile smoke --out reports/accuracy\n  dustcal study accuracy --profile studies/my-study.toml --out out/my-study"
+    )]
+    Accuracy {
+        /// A study of studies/ (`smoke` reads studies/accuracy-smoke.toml) or a study file.
+        #[arg(long, default_value = "smoke")]
+        profile: String,
+        /// Output directory (default: out/accuracy-<profile>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs side by side (default: the study file's; 0 = one per core).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+        #[command(flatten)]
+        ckpt: CheckpointArgs,
+    },
 }
 
 /// When long runs write their checkpoint (docs/checkpoints.md).
@@ -207,6 +236,7 @@ fn main() -> ExitCode {
         Command::Run { .. }
             | Command::Sweep { .. }
             | Command::Calibrate { .. }
+            | Command::Study(_)
             | Command::Sph(SphCommand { sub: None, .. })
     ) && let Err(e) = dustcal::checkpoint::install_interrupt_handler()
     {
@@ -263,6 +293,13 @@ fn main() -> ExitCode {
             quiet,
             ckpt,
         } => run_calibrate(profile, out, threads, quiet, ckpt.policy()),
+        Command::Study(StudyCommand::Accuracy {
+            profile,
+            out,
+            threads,
+            quiet,
+            ckpt,
+        }) => run_study(profile, out, threads, quiet, ckpt.policy()),
         Command::Report { dir } => dustcal_report::write_report(&dir)
             .map(|r| {
                 println!(
@@ -465,6 +502,46 @@ fn run_calibrate(
             Ok(())
         }
         dustcal::calibrate::Finish::Interrupted(msg) => Err(Interrupted(format!(
+            "{msg}; continue with `dustcal {}`",
+            std::env::args().skip(1).collect::<Vec<_>>().join(" ")
+        ))
+        .into()),
+    }
+}
+
+fn run_study(
+    profile: String,
+    out: Option<PathBuf>,
+    threads: Option<usize>,
+    quiet: bool,
+    checkpoint: dustcal::checkpoint::Policy,
+) -> anyhow::Result<()> {
+    // A bare name is a study of studies/: `smoke` → studies/accuracy-smoke.toml.
+    let is_file = profile.ends_with(".toml") || profile.contains('/');
+    let study = if is_file {
+        profile.clone()
+    } else {
+        format!("accuracy-{profile}")
+    };
+    let out =
+        out.unwrap_or_else(|| dustcal::calibrate::default_out(&format!("accuracy-{profile}")));
+    let opts = dustcal::study::accuracy::StudyOptions {
+        study,
+        out,
+        threads,
+        quiet,
+        checkpoint,
+        command: format!(
+            "dustcal {}",
+            std::env::args().skip(1).collect::<Vec<_>>().join(" ")
+        ),
+    };
+    match dustcal::study::accuracy::run(&opts)? {
+        dustcal::study::accuracy::Finish::Done { report } => {
+            println!("report: {}", report.display());
+            Ok(())
+        }
+        dustcal::study::accuracy::Finish::Interrupted(msg) => Err(Interrupted(format!(
             "{msg}; continue with `dustcal {}`",
             std::env::args().skip(1).collect::<Vec<_>>().join(" ")
         ))

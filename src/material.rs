@@ -1,7 +1,7 @@
 //! Grain material (paper Table 1) and every derived constant of the contact model.
 //!
 //! Internal unit system: **CGS** (cm, g, s, dyn, erg, Ba), as the original code
-//! (md-model §1.1). Inputs are given in the units users read (µm, GPa, mJ m⁻², nm)
+//! (model.md §1.1). Inputs are given in the units users read (µm, GPa, mJ m⁻², nm)
 //! and converted here. Note that 1 mJ m⁻² = 1 erg cm⁻², 1 GPa = 1e10 Ba.
 
 use serde::{Deserialize, Serialize};
@@ -22,7 +22,7 @@ pub const J_PER_ERG: f64 = 1e-7;
 /// Pa per Ba.
 pub const PA_PER_BA: f64 = 0.1;
 
-/// Which twisting stiffness to use (md-model §1.3, §10.3).
+/// Which twisting stiffness to use (model.md §1.3, §10.3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum TwistingStiffness {
@@ -33,7 +33,7 @@ pub enum TwistingStiffness {
     PaperEra,
 }
 
-/// Which wall rolling stiffness to use (md-model §1.3, §10.3).
+/// Which wall rolling stiffness to use (model.md §1.3, §10.3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum WallRollingStiffness {
@@ -62,9 +62,9 @@ pub struct MaterialParams {
     pub poisson_ratio: f64,
     /// Critical rolling displacement ξ_crit [nm].
     pub crit_rolling_displacement_nm: f64,
-    /// Viscoelastic damping time T_vis [s] (Krijt et al. 2013 form; md-model §2).
+    /// Viscoelastic damping time T_vis [s] (Krijt et al. 2013 form; model.md §2).
     pub t_vis_s: f64,
-    /// Constant normal damping coefficient [g s⁻¹] (md-model §1.2 field 7).
+    /// Constant normal damping coefficient [g s⁻¹] (model.md §1.2 field 7).
     pub constant_damping_g_s: f64,
     /// Rolling modifier m_r (Seizinger et al. 2012).
     pub rolling_modifier: f64,
@@ -139,7 +139,7 @@ impl JkrConstants {
     }
 }
 
-/// Every derived constant of md-model §1.3, in CGS.
+/// Every derived constant of model.md §1.3, in CGS.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Material {
     pub params: MaterialParams,
@@ -188,7 +188,7 @@ pub struct Material {
     pub xi_slide_crit_wall: f64,
     /// Critical twisting angle φ_crit = 1/(16π) [rad] (Dominik & Tielens 1997).
     pub phi_twist_crit: f64,
-    /// Viscoelastic constant c_v = 2 T_vis E*/ν² [g cm⁻¹ s⁻¹] (md-model §1.3).
+    /// Viscoelastic constant c_v = 2 T_vis E*/ν² [g cm⁻¹ s⁻¹] (model.md §1.3).
     pub visco_constant: f64,
     /// Constant damping coefficient [g s⁻¹].
     pub constant_damping: f64,

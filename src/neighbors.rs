@@ -1,7 +1,7 @@
 //! Unbounded uniform cell grid (spatial hash) for neighbour candidates.
 //!
 //! No fixed world box: cells are keyed by their integer coordinates in a hash map,
-//! so samples may sit anywhere in space with any extent (md-model §8.11 pitfall).
+//! so samples may sit anywhere in space with any extent (model.md §8.11 pitfall).
 //! Queries visit cells in a fixed order and return candidates in insertion order
 //! per cell, so results are deterministic.
 

@@ -591,7 +591,7 @@ fn generate_summary(scene: &Scene, sim: &Simulation, sample: &Sample, seconds: f
 }
 
 /// Pull-off of two grains: grain 0 fixed, grain 1 pulled along x at constant speed until
-/// the contact breaks (md-model §3; expected F_c m_n and δ_c).
+/// the contact breaks (model.md §3; expected F_c m_n and δ_c).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct PairPulloff {
     /// Pull speed [cm s⁻¹].
@@ -690,7 +690,7 @@ fn ledger_columns() -> Vec<&'static str> {
 }
 
 /// Free evolution of the sample for a number of steps, with the energy ledger's closure
-/// error E_mech + E_diss − W_ext − E₀ relative to the initial energy scale (md-model §3.6).
+/// error E_mech + E_diss − W_ext − E₀ relative to the initial energy scale (model.md §3.6).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Free {
     steps: u64,

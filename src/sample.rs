@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::material::MaterialParams;
 
-/// The state of one particle–particle contact (md-model §3.1), stored once per pair.
+/// The state of one particle–particle contact (model.md §3.1), stored once per pair.
 ///
 /// `i < j`; the contact normal is n_c = (x_i − x_j)/|x_i − x_j| (from j to i).
 /// `n1` is the contact pointer of grain i (≈ −n_c when relaxed), `n2` that of grain j
@@ -25,7 +25,7 @@ pub struct ContactState {
 
 impl ContactState {
     /// A relaxed contact between `i < j` at their current positions: pointers along the
-    /// line of centres, no twist, stored overlap = current overlap (md-model §8.1 fix).
+    /// line of centres, no twist, stored overlap = current overlap (model.md §8.1 fix).
     pub fn relaxed(i: u32, j: u32, xi: &Vector3<f64>, xj: &Vector3<f64>, radius: f64) -> Self {
         debug_assert!(i < j);
         let d = xi - xj;
@@ -112,7 +112,7 @@ impl Sample {
     }
 
     /// Rebuilds the contact list geometrically: every pair closer than 2r gets a relaxed
-    /// contact (md-model §7.1 contact reset). Uses a cell grid; O(N).
+    /// contact (model.md §7.1 contact reset). Uses a cell grid; O(N).
     pub fn detect_contacts(&mut self, radius: f64) {
         let grid = crate::neighbors::HashGrid::from_points(2.0 * radius, &self.positions);
         let mut contacts = Vec::new();

@@ -84,7 +84,7 @@ pub enum Experiment {
     Tensile(crate::experiment::TensileParams),
     /// Shear test ([P] §5.1; `docs/experiments.md`).
     Shear(crate::experiment::ShearParams),
-    /// Compression test for Σ(φ) (md-model §7.4; `docs/experiments.md`).
+    /// Compression test for Σ(φ) (model.md §7.4; `docs/experiments.md`).
     Compression(crate::experiment::CompressionParams),
     /// Throughput benchmark: warm-up, then timed steps (issue 8; `docs/performance.md`).
     Bench(crate::experiment::BenchParams),

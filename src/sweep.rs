@@ -462,23 +462,30 @@ pub fn run_sweep_with(
     opts: &SweepOptions,
     checkpoint: crate::checkpoint::Policy,
 ) -> Result<SweepReport, RunError> {
-    let mut r = run_sweeps(
-        &[SweepJob {
-            file,
-            out: out.to_path_buf(),
-            label: file.sweep.name.clone(),
-        }],
-        opts,
-        checkpoint,
-    )?;
+    let mut r = run_sweeps(&[SweepJob::of(file, out.to_path_buf())?], opts, checkpoint)?;
     Ok(r.remove(0))
 }
 
-/// One sweep of [`run_sweeps`]: its file, output directory and name in progress lines.
+/// One batch of runs of [`run_sweeps`]: the runs, their output directory, the name in
+/// progress lines, and the sweep file whose tables are written after them (none for a run
+/// list built elsewhere, e.g. the ladders of an accuracy study).
 pub struct SweepJob<'a> {
-    pub file: &'a SweepFile,
+    pub file: Option<&'a SweepFile>,
+    pub runs: Vec<RunSpec>,
     pub out: PathBuf,
     pub label: String,
+}
+
+impl<'a> SweepJob<'a> {
+    /// The runs of a sweep file, tabled after they ran.
+    pub fn of(file: &'a SweepFile, out: PathBuf) -> Result<Self, InputError> {
+        Ok(Self {
+            file: Some(file),
+            runs: file.runs()?,
+            out,
+            label: file.sweep.name.clone(),
+        })
+    }
 }
 
 /// Runs (or resumes) several sweeps from one queue of runs, so that the workers stay busy
@@ -503,7 +510,7 @@ pub fn run_sweeps(
             dustcal_persist::RunLock::acquire(&j.out)
                 .map_err(|e| InputError::invalid("--out", e.to_string()))?,
         );
-        all_runs.push(j.file.runs()?);
+        all_runs.push(j.runs.clone());
     }
     // The queue: every unfinished run, sweep after sweep, each tagged with its sweep.
     let mut todo: Vec<(usize, &RunSpec)> = Vec::new();
@@ -523,10 +530,11 @@ pub fn run_sweeps(
     let total: usize = all_runs.iter().map(Vec::len).sum();
     let skipped_all: usize = skipped.iter().sum();
     // Runs side by side (0 = as many as the global pool has threads, one per core).
-    let threads = match opts
-        .threads
-        .unwrap_or_else(|| jobs.first().map_or(0, |j| j.file.sweep.threads))
-    {
+    let threads = match opts.threads.unwrap_or_else(|| {
+        jobs.first()
+            .and_then(|j| j.file)
+            .map_or(0, |f| f.sweep.threads)
+    }) {
         0 => rayon::current_num_threads(),
         n => n,
     };
@@ -639,10 +647,13 @@ pub fn run_sweeps(
         f.sort();
         let mut it = std::mem::take(&mut interrupted[k]);
         it.sort();
-        let tables = write_tables(j.file, runs, &j.out)?;
+        let tables = match j.file {
+            Some(f) => write_tables(f, runs, &j.out)?,
+            None => Vec::new(),
+        };
         let log = serde_json::json!({
-            "sweep": j.file.sweep.name,
-            "profile": j.file.sweep.profile,
+            "sweep": j.label,
+            "profile": j.file.and_then(|f| f.sweep.profile.clone()),
             "runs_total": runs.len(),
             "runs_skipped_done": skipped[k],
             "runs_ran": ran[k].load(Ordering::Relaxed),

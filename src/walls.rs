@@ -1,9 +1,9 @@
-//! Plane walls with prescribed motion (md-model §4).
+//! Plane walls with prescribed motion (model.md §4).
 //!
 //! A wall is an infinite plane through `position` with inward unit normal `normal`;
 //! its surface is the plane itself (a grain touches it when its centre is closer than
 //! r). The distance is signed, so a grain can never be pulled through a wall from the
-//! far side (the absolute-distance pitfall of md-model §8.3): a grain found behind a
+//! far side (the absolute-distance pitfall of model.md §8.3): a grain found behind a
 //! wall is reported, not attracted back.
 
 use nalgebra::Vector3;
@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::InputError;
 
-/// Per-wall interaction modifiers (md-model §4.6).
+/// Per-wall interaction modifiers (model.md §4.6).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WallModifiers {

@@ -1,4 +1,4 @@
-//! Static compaction, stabilisation, expansion and relaxation (md-model §6.4–6.6).
+//! Static compaction, stabilisation, expansion and relaxation (model.md §6.4–6.6).
 
 use dustcal::effects::Effects;
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation, time_step};
@@ -309,7 +309,7 @@ fn expansion_case(edge_um: f64, speed: f64) -> (Expansion, Expansion, TargetRepo
 
 /// The claim of [P] §3.1: a sample compacted to φ 0.5 stores elastic energy in its
 /// contacts (force chains with overlaps of tens of δ₀) and, freed of its walls, disrupts;
-/// stabilised (disturbance + damping in a box, md-model §6.5) it keeps its volume.
+/// stabilised (disturbance + damping in a box, model.md §6.5) it keeps its volume.
 /// Measured (16 µm, 583 grains, 10 cm/s): wall pressure 1.7 MPa, raw ΔV/V ≈ 57 and φ in
 /// the fixed cuboid 0.50 → 0.04; stabilised in 2 rounds, ΔV/V ≈ 1e-4.
 #[test]

@@ -184,7 +184,7 @@ fn bam_original_mode_and_no_fallback_work() {
 
 /// The original code's BAM cake fixture (`original-bam2-765.dat`: m₁ = m₂ = 1, random
 /// migration) is a 12 µm cube cut out of an aggregate, largest fragment kept
-/// (`main_cake_builder`, md-model §6.2): its bounding box of centres is 10.8 µm = 12 µm − 2r
+/// (`main_cake_builder`, model.md §6.2): its bounding box of centres is 10.8 µm = 12 µm − 2r
 /// on every axis. Its grains with ≤ 2 contacts sit at the cut faces, where slicing removed
 /// their neighbours, not at failed migrations; and our original mode, cut the same way,
 /// reproduces its φ, n_c and contact histogram.

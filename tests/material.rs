@@ -1,4 +1,4 @@
-//! Derived constants against the table of md-model §1.3 (values for Silicate.mat), to 0.1 %.
+//! Derived constants against the table of model.md §1.3 (values for Silicate.mat), to 0.1 %.
 
 use dustcal::material::{Material, MaterialParams, TwistingStiffness, WallRollingStiffness};
 

@@ -956,15 +956,13 @@ pub fn sph_fields(c: &Calibration) -> Built {
             .flat_map(|a| a.3.iter().copied())
             .fold(0.0, f64::max)
             .max(1e-12);
-        let span = |v: &dyn Fn(&(String, Vec<f64>, Vec<f64>, Vec<f64>)) -> &Vec<f64>| {
-            all.iter()
-                .flat_map(|a| v(a).iter().copied())
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
-                    (lo.min(x), hi.max(x))
-                })
+        let span = |vals: &mut dyn Iterator<Item = f64>| {
+            vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+                (lo.min(x), hi.max(x))
+            })
         };
-        let (x0, x1) = span(&|a| &a.1);
-        let (y0, y1) = span(&|a| &a.2);
+        let (x0, x1) = span(&mut all.iter().flat_map(|a| a.1.iter().copied()));
+        let (y0, y1) = span(&mut all.iter().flat_map(|a| a.2.iter().copied()));
         // Equal scales on both axes (the chart area is about 1.48 times as wide as high).
         let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
         let half_w = (0.55 * (x1 - x0)).max(0.55 * (y1 - y0) * 1.48);

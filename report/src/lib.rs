@@ -3,6 +3,7 @@
 //! SPH comparison, `calibrate.json`) and writes `DIR/REPORT.md` with its figures as SVG and
 //! PNG, each beside the CSV of the numbers it draws.
 
+pub mod accuracy;
 pub mod data;
 pub mod error;
 pub mod manifest;

@@ -4,7 +4,7 @@
 
 use nalgebra::Matrix3;
 
-/// dS/dt = 2μ(ε̇ − ⅓ tr ε̇ I) + R·S − S·R, ε̇ = sym ∇v, R = skew ∇v (sph-model §1.1; Libersky &
+/// dS/dt = 2μ(ε̇ − ⅓ tr ε̇ I) + R·S − S·R, ε̇ = sym ∇v, R = skew ∇v (continuum.md §1.1; Libersky &
 /// Petschek 1991; miluphcuda writes S·Rᵀ + R·S, identical).
 #[inline]
 pub fn jaumann_rate(grad_v: &Matrix3<f64>, s: &Matrix3<f64>, mu: f64) -> Matrix3<f64> {
@@ -34,14 +34,14 @@ pub fn von_mises(s: &Matrix3<f64>) -> f64 {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum ReturnForm {
-    /// f = min(1, Y/√(3J2)): lands exactly on the yield surface (sph-model §1.5).
+    /// f = min(1, Y/√(3J2)): lands exactly on the yield surface (continuum.md §1.5).
     #[default]
     Sqrt,
     /// f = min(1, Y²/(3J2)) (Benz & Asphaug 1994; miluphcuda VON_MISES): compatibility only.
     Squared,
 }
 
-/// Radial return S ← f S (sph-model §1.5); returns the factor f.
+/// Radial return S ← f S (continuum.md §1.5); returns the factor f.
 #[inline]
 pub fn radial_return(s: &mut Matrix3<f64>, yield_y: f64, form: ReturnForm) -> f64 {
     let three_j2 = 3.0 * j2(s);

@@ -73,7 +73,7 @@ pub struct StrengthModel {
     pub source: StrengthSource,
     /// Shear model mapping to Y.
     pub model: ShearModel,
-    /// Cap on Σ (Pa); sph-model §4.1 (Σ → ∞ at φ₂).
+    /// Cap on Σ (Pa); continuum.md §4.1 (Σ → ∞ at φ₂).
     pub sigma_cap_pa: f64,
 }
 
@@ -178,7 +178,7 @@ pub fn load_table(path: &std::path::Path) -> Result<MaterialTable, String> {
 pub enum KMode {
     /// K re-evaluated only at plastic events (miluphcuda src/pressure.cu).
     Frozen,
-    /// K = K(ρ) everywhere (sph-model §4.2: first yield at φ ≈ 0.165 instead of never).
+    /// K = K(ρ) everywhere (continuum.md §4.2: first yield at φ ≈ 0.165 instead of never).
     #[default]
     Continuous,
 }
@@ -216,7 +216,7 @@ impl SironoParams {
     }
 }
 
-/// Committed Sirono history of a particle (sph-model §1.4).
+/// Committed Sirono history of a particle (continuum.md §1.4).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct History {
     /// Zero-pressure density ρ'_0 of the current elastic branch (kg/m³).
@@ -255,7 +255,7 @@ pub struct EosResult {
     pub hist: History,
 }
 
-/// Sirono pressure as modified by Geretshauser (sph-model §1.4; miluphcuda src/pressure.cu).
+/// Sirono pressure as modified by Geretshauser (continuum.md §1.4; miluphcuda src/pressure.cu).
 pub fn sirono_pressure(
     par: &SironoParams,
     rho: f64,
@@ -412,7 +412,7 @@ impl Material {
     }
 }
 
-/// Outcome of the K0-versus-Σ consistency check (sph-model §4.2).
+/// Outcome of the K0-versus-Σ consistency check (continuum.md §4.2).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConsistencyReport {
     /// Filling factor where a stress-free sample, compressed hydrostatically, first reaches Σ
@@ -442,7 +442,7 @@ impl ConsistencyReport {
         };
         format!(
             "material: the elastic line from a stress-free φ = {phi0:.3} (k0_Pa = {}, gamma_k = {}, \
-             k_mode = {:?}) {what}, more than the {:.0} % allowed (sph-model §4.2, K0 versus Σ). \
+             k_mode = {:?}) {what}, more than the {:.0} % allowed (docs/continuum.md §4.2, K0 versus Σ). \
              Fix: raise [material] k0_Pa to ≥ {:.3e} Pa{}, or set k0_check = \"warn\" to run anyway",
             par.k0_pa,
             par.gamma_k,
@@ -459,7 +459,7 @@ impl ConsistencyReport {
 }
 
 /// Check whether a stress-free sample at φ0 reaches Σ under hydrostatic compression within
-/// `tolerance` volumetric strain (sph-model §4.2).
+/// `tolerance` volumetric strain (continuum.md §4.2).
 pub fn check_k0_consistency(
     par: &SironoParams,
     strengths: &StrengthModel,
@@ -557,7 +557,7 @@ mod tests {
 
     #[test]
     fn yield_mapping_reference_values() {
-        // sph-model §0 table at φ = 0.35: S_SPH = 5200, S_MD = 1344 Pa.
+        // continuum.md §0 table at φ = 0.35: S_SPH = 5200, S_MD = 1344 Pa.
         let a = published(ShearModel::A).at(0.35);
         let b = published(ShearModel::B).at(0.35);
         let c = published(ShearModel::C).at(0.35);
@@ -571,7 +571,7 @@ mod tests {
 
     #[test]
     fn t2_compaction_path_clamps_at_sigma_and_springs_back() {
-        // Large K0 so that the elastic line meets Σ at once (sph-model §5 T2).
+        // Large K0 so that the elastic line meets Σ at once (continuum.md §5 T2).
         let mut p = par(KMode::Frozen);
         p.k0_pa = 4.5e6;
         let st = published(ShearModel::A);

@@ -2,7 +2,7 @@
 //!
 //! Every real particle gets its own candidate list, filled in a fixed order (cells in
 //! lexicographic order, particles in index order within a cell), independent of the number
-//! of threads (sph-model §1.10).
+//! of threads (continuum.md §1.10).
 
 use nalgebra::Vector3;
 use rayon::prelude::*;

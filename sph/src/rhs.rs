@@ -1,4 +1,4 @@
-//! Right-hand side of the SPH solid equations (sph-model §1.2), one gather loop per particle.
+//! Right-hand side of the SPH solid equations (continuum.md §1.2), one gather loop per particle.
 //!
 //! Monomorphised over the dimension `D`, the kernel `K` and the effects a scene switches on
 //! (`CORR`: kernel correction matrix, `AS`: artificial stress, `XS`: XSPH), so that a disabled
@@ -224,9 +224,9 @@ fn gather<
             let rhob = q.rho;
             let vab = va - vb;
             let vg = vab.dot(&gw);
-            // Continuity: dρ_a/dt = Σ m_b v_ab·∇W (sph-model §1.2).
+            // Continuity: dρ_a/dt = Σ m_b v_ab·∇W (continuum.md §1.2).
             drho += mb * vg;
-            // (∇v)_a = Σ (m_b/ρ_b)(v_b − v_a) ⊗ ∇W (sph-model §1.2).
+            // (∇v)_a = Σ (m_b/ρ_b)(v_b − v_a) ⊗ ∇W (continuum.md §1.2).
             let vol = mb / rhob;
             graw -= (vol * vab) * gw.transpose();
             if CORR {
@@ -255,7 +255,7 @@ fn gather<
             t[(0, 0)] -= pi;
             t[(1, 1)] -= pi;
             t[(2, 2)] -= pi;
-            // Momentum: dv_a/dt = Σ m_b (σ_a/ρ_a² + σ_b/ρ_b² − Π I)·∇W (sph-model §1.2).
+            // Momentum: dv_a/dt = Σ m_b (σ_a/ρ_a² + σ_b/ρ_b² − Π I)·∇W (continuum.md §1.2).
             let fa = mb * (t * gw);
             acc += fa;
             // Work: du_a = −Σ m_b (σ_a/ρ_a²):(v_ab ⊗ ∇W) + ½ Σ m_b Π v_ab·∇W.
@@ -279,7 +279,7 @@ fn gather<
         d.du = du + du_av;
         d.du_av = du_av;
         d.ds = jaumann_rate(&grad_v, &f.s[a], f.mu[a]);
-        // dh/dt = −h/(Dρ) dρ/dt (miluphcuda INTEGRATE_SML; sph-model §1.7).
+        // dh/dt = −h/(Dρ) dρ/dt (miluphcuda INTEGRATE_SML; continuum.md §1.7).
         d.dh = if par.variable_h {
             -ha / (D as f64 * rhoa) * drho
         } else {

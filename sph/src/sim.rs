@@ -1,7 +1,7 @@
 //! Particle state, walls, effects and the simulation object with its time integrator.
 //!
 //! Integrator: explicit midpoint (RK2) with the Sirono history committed once per full step
-//! (sph-model §1.10); the von Mises return follows every stress update.
+//! (continuum.md §1.10); the von Mises return follows every stress update.
 
 use crate::constitutive::{ReturnForm, radial_return};
 use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
@@ -98,7 +98,7 @@ pub enum WallKind {
     /// No-slip ghosts: the ghost velocity is 2 v_wall − v (every component), so a linear
     /// velocity field continues through the wall, and the ghost copies σ unchanged (no flip of
     /// the normal–tangential components): the wall transmits shear traction. Used for the
-    /// driven plates of simple shear (sph-model §5 T10; Libersky et al. 1993 no-slip variant).
+    /// driven plates of simple shear (continuum.md §5 T10; Libersky et al. 1993 no-slip variant).
     NoSlip,
 }
 
@@ -688,7 +688,7 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
         });
     }
 
-    // Time step: CFL on c_L with AV (sph-model §1.9) and the force criterion.
+    // Time step: CFL on c_L with AV (continuum.md §1.9) and the force criterion.
     let dt_cfl = {
         let mut dt = sim.num.dt_max;
         for a in 0..nf {

@@ -1,4 +1,4 @@
-//! Hard cases of the porous SPH solver (issue 7, part 1; sph-model §4): Σ at φ → φ₁ and
+//! Hard cases of the porous SPH solver (issue 7, part 1; continuum.md §4): Σ at φ → φ₁ and
 //! φ → φ₂, tension with and without artificial stress, Courant numbers pushed to
 //! instability, and the compaction freeze. Each asserts an invariant. Heavy variants are
 //! `#[ignore]`d and named `hard_…`:
@@ -152,7 +152,7 @@ fn sirono_pressure_and_sound_speed_near_phi1_and_phi2_are_finite_and_elastic() {
                         r.p
                     );
                     // The signal speed is the elastic c_L = √(5K/3ρ), never Σ-based
-                    // (sph-model §4.1): at most ≈ 38 m/s up to φ₂ for K0 = 4.5 kPa.
+                    // (continuum.md §4.1): at most ≈ 38 m/s up to φ₂ for K0 = 4.5 kPa.
                     let c_l = (5.0 / 3.0 * r.eos.k / rho).sqrt();
                     assert!((r.c - c_l).abs() <= 1e-12 * c_l, "φ = {phi}: c = {}", r.c);
                     // (Only where K is K(ρ): a history yielded at a denser φ keeps its stiffer K.)
@@ -438,7 +438,7 @@ fn fixed_dt_far_above_cfl_stops_before_nan() {
 }
 
 // ---------------------------------------------------------------------------------------
-// Compaction freeze (sph-model §4.1).
+// Compaction freeze (continuum.md §4.1).
 
 /// dΣ/dφ by central differences.
 fn dsigma(phi: f64) -> f64 {
@@ -540,7 +540,7 @@ fn compaction_freezes_where_sigma_outruns_the_elastic_line() {
         // After the freeze the permanent (zero-pressure) φ no longer grows.
         assert_eq!(r.phi_res_end, r.phi_res_at_freeze, "{r:?}");
     }
-    // sph-model §4.1: for K0 = 4.5 kPa, γ = 4 (frozen K) the freeze is at φ ≈ 0.47.
+    // continuum.md §4.1: for K0 = 4.5 kPa, γ = 4 (frozen K) the freeze is at φ ≈ 0.47.
     let frozen = predicted_freeze(&sirono_par(KMode::Frozen));
     assert!((frozen - 0.47).abs() < 0.01, "φ_freeze = {frozen}");
 }

@@ -1,4 +1,4 @@
-//! SPH-level physics tests (sph-model §5). Slow ones are `#[ignore]`d:
+//! SPH-level physics tests (continuum.md §5). Slow ones are `#[ignore]`d:
 //! `cargo test -p dustcal-sph --release -- --ignored`.
 
 use dustcal_sph::diagnostics as dg;
@@ -37,7 +37,7 @@ fn particles(
 
 #[test]
 fn t1_lattice_shepard_sum_is_one_in_the_interior() {
-    // Σ_b (m_b/ρ_b) W_ab = 1 ± 1e-3 for M4 at h = 1.2Δx on a 3D lattice (sph-model §5 T1).
+    // Σ_b (m_b/ρ_b) W_ab = 1 ± 1e-3 for M4 at h = 1.2Δx on a 3D lattice (continuum.md §5 T1).
     let dx = 0.1;
     let pos = lattice(3, [0.0; 3], [1.2; 3], dx, |_| true);
     let mut nl = NeighborList::default();
@@ -209,7 +209,7 @@ fn wave_period(longitudinal: bool, ppw: f64) -> f64 {
 
 #[test]
 fn t5_elastic_wave_speeds() {
-    // K = 1, μ = 0.5, ρ = 1: c_L = √(5/3) = 1.2910, c_S = 0.7071 (sph-model §5 T5).
+    // K = 1, μ = 0.5, ρ = 1: c_L = √(5/3) = 1.2910, c_S = 0.7071 (continuum.md §5 T5).
     let lambda = 1.0;
     // 20 particles per wavelength for c_L; the shear wave reads 2.1 % slow at 20 (SPH
     // dispersion, kh = 0.41), so c_S is checked at 40 per wavelength.
@@ -443,7 +443,7 @@ fn check_rings_rebound(r: &RingsRun) {
 }
 
 /// Without artificial stress the tensile instability clumps the rings together or breaks
-/// them (sph-model §1.8): no clean two-ring rebound.
+/// them (continuum.md §1.8): no clean two-ring rebound.
 fn check_rings_fail(r: &RingsRun) {
     assert!(r.dp < 1e-10, "momentum drift {}", r.dp);
     let intact_pair = r.groups.len() == 2

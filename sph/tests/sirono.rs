@@ -1,4 +1,4 @@
-//! Sirono-specific SPH tests (sph-model §5): T8 confined piston, T10 simple-shear box and
+//! Sirono-specific SPH tests (continuum.md §5): T8 confined piston, T10 simple-shear box and
 //! T11 homogeneous compaction. Slow full-resolution variants are `#[ignore]`d:
 //! `cargo test --release -p dustcal-sph --test sirono -- --ignored`.
 
@@ -45,7 +45,7 @@ fn material_at(sc: &Scene, phi: f64) -> (f64, f64, f64, f64) {
 // strain, so the 2D column is exactly the 3D die):
 // * Elastic: p = K ε_v with ε_v = ε_yy, and S = 2μ dev ε gives S_yy = (4/3)μ ε,
 //   S_xx = S_zz = −(2/3)μ ε. The piston stress P = p − S_yy... with compression positive,
-//   P = (K + 4μ/3) ε (the P-wave modulus), which is 5K/3 for μ = K/2 (sph-model §1.3).
+//   P = (K + 4μ/3) ε (the P-wave modulus), which is 5K/3 for μ = K/2 (continuum.md §1.3).
 // * Shear yield: with S_xx = S_zz, √(3J2) = |S_yy − S_xx| = 2μ ε, so yield at ε_y = Y/(2μ),
 //   where p = K ε_y = Y K/(2μ) = Y for μ = K/2 ("shear yield at p = Y"), if Y < Σ.
 //   That holds at small strain with constant K. With K(ρ) = K0 (ρ/ρ_ref)^γ re-evaluated
@@ -226,7 +226,7 @@ fn t8_confined_piston_full_column() {
 // Convention (docs/sph.md, "Shear models"): the MD strength S_MD is the peak tangential
 // traction of a constant-volume simple-shear test. Under von Mises a simple-shear (pure
 // shear) plateau is τ = k = Y/√3. So the crate's model C (Y = √3 S_MD, called "mapping B"
-// in sph-model §1.5) returns τ = S_MD exactly, model B (Y = S_MD, the literal plug-in) returns
+// in continuum.md §1.5) returns τ = S_MD exactly, model B (Y = S_MD, the literal plug-in) returns
 // S_MD/√3, and model A returns S_SPH/√3.
 
 fn shear_scene(model: &str, dx: f64, h: f64, w: f64) -> Scene {
@@ -366,7 +366,7 @@ fn compaction_box(correction: bool, edot: f64, phi0: f64) -> Sim<2> {
         len: [l, l, 0.0],
         rate: [-edot * l, -edot * l, 0.0],
     };
-    // Wendland C2: M4 pairs once the compacted spacing falls to ≈ 2h/3 (sph-model §4.4).
+    // Wendland C2: M4 pairs once the compacted spacing falls to ≈ 2h/3 (continuum.md §4.4).
     let num = Numerics {
         kernel: KernelKind::WendlandC2,
         av_alpha: 0.0,

@@ -290,7 +290,7 @@ pub fn calibrate(opts: &CalibrateOptions) -> anyhow::Result<Finish> {
                 man.updated_utc = utc_now();
                 man.write(out)?;
                 return Ok(Finish::Interrupted(format!(
-                    "interrupted in stage {} ({done}/{units} runs finished, the others checkpointed)",
+                    "interrupted in stage {} ({done}/{units} runs finished; grain runs in flight wrote checkpoints)",
                     st.name
                 )));
             }
@@ -361,14 +361,14 @@ fn run_stage(
         });
     }
     if name == "sweeps" {
-        let jobs: Vec<crate::sweep::SweepJob<'_>> = sweeps
+        let jobs = sweeps
             .iter()
-            .map(|(n, f)| crate::sweep::SweepJob {
-                file: f,
-                out: out.join("sweeps").join(n),
-                label: n.clone(),
+            .map(|(n, f)| {
+                let mut j = crate::sweep::SweepJob::of(f, out.join("sweeps").join(n))?;
+                j.label = n.clone();
+                Ok(j)
             })
-            .collect();
+            .collect::<Result<Vec<_>, crate::error::InputError>>()?;
         let sopts = SweepOptions {
             threads: Some(threads),
             quiet: opts.quiet,
@@ -433,7 +433,16 @@ fn run_stage(
         let pr = Progress::new(cx.label, plan.runs_of(scene) as u64, 0, cx.mode);
         pr.set_prior(cx.prior_s);
         pr.set_after(Some(cx.after_s));
-        let (units, rec) = plan.run_scene(scene, out, &pr)?;
+        let (units, rec) = match plan.run_scene(scene, out, &pr)? {
+            sph::SceneRuns::Done { units, record } => (units, *record),
+            sph::SceneRuns::Interrupted { done } => {
+                pr.finish("interrupted");
+                return Ok(StageOutcome::Interrupted {
+                    units: plan.runs_of(scene),
+                    done,
+                });
+            }
+        };
         pr.finish("");
         man.sph.retain(|r| r.name != scene);
         man.sph.push(rec);

@@ -112,13 +112,14 @@ impl Plan {
         self.runs().len()
     }
 
-    /// Runs every missing run of `scene`; returns the number of runs and its record.
+    /// Runs every missing run of `scene`; returns the number of runs and its record, or
+    /// how many runs were done when Ctrl-C / SIGTERM stopped it.
     pub fn run_scene(
         &self,
         name: &str,
         out: &Path,
         progress: &Progress,
-    ) -> anyhow::Result<(usize, SphRecord)> {
+    ) -> anyhow::Result<SceneRuns> {
         let (spec, base) = self.scene(name);
         // As given (relative to the working directory when `out` is): no machine path in
         // the summaries.
@@ -146,7 +147,12 @@ impl Plan {
             dustcal_persist::fnv1a64(&std::fs::read(&table_path)?)
         );
         let runs = self.runs();
-        for (src, m) in &runs {
+        for (k, (src, m)) in runs.iter().enumerate() {
+            if crate::checkpoint::interrupted() {
+                // Ctrl-C / SIGTERM: stop between runs (an SPH run takes minutes at most);
+                // the finished ones are kept.
+                return Ok(SceneRuns::Interrupted { done: k });
+            }
             let dir = run_dir(out, name, src, m);
             let table = (*src == "table").then_some(table_path.as_path());
             let sc = scene_with(base, m, table, extrapolated.is_some(), &origin)?;
@@ -205,8 +211,22 @@ impl Plan {
                 .join(", "),
             extrapolated,
         };
-        Ok((runs.len(), rec))
+        Ok(SceneRuns::Done {
+            units: runs.len(),
+            record: Box::new(rec),
+        })
     }
+}
+
+/// How the runs of a scene ended.
+pub enum SceneRuns {
+    Done {
+        units: usize,
+        record: Box<SphRecord>,
+    },
+    Interrupted {
+        done: usize,
+    },
 }
 
 /// The directory of one SPH run.

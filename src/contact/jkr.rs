@@ -12,7 +12,7 @@ pub const MAX_NEWTON_ITERATIONS: u32 = 60;
 pub const NEWTON_TOLERANCE: f64 = 1e-7;
 
 /// Overlap for a given contact radius, δ/δ₀ = 3α² − 2α^{1/2} with α = a/a₀
-/// (Wada et al. 2007 Eq. 4; md-model §2).
+/// (Wada et al. 2007 Eq. 4; model.md §2).
 #[inline]
 pub fn overlap_from_radius(c: &JkrConstants, a: f64) -> f64 {
     let alpha = a / c.a0;
@@ -29,7 +29,7 @@ fn s_c() -> f64 {
 }
 
 /// Newton for w = s − s_c ≥ 0, s = √(a/a₀), from the JKR relation
-/// δ/δ₀ = 3s⁴ − 2s (Wada et al. 2007 Eq. 4; md-model §2's quartic in x = √a divided by
+/// δ/δ₀ = 3s⁴ − 2s (Wada et al. 2007 Eq. 4; model.md §2's quartic in x = √a divided by
 /// a₀²), expanded exactly about the double root s_c:
 /// q(w) = 3w⁴ + 12 s_c w³ + 18 s_c² w² = Δu with Δu = (δ + δ_c)/δ₀ ≥ 0.
 /// In w the root is simple for Δu > 0 and w = 0 at Δu = 0, so the solve stays
@@ -225,7 +225,7 @@ pub fn potential_s(c: &JkrConstants, s: f64) -> f64 {
 }
 
 /// Normal force F(a) = F_c(4α³ − 4α^{3/2}) [dyn], positive = repulsive
-/// (Wada et al. 2007 Eq. 3; md-model §2).
+/// (Wada et al. 2007 Eq. 3; model.md §2).
 #[inline]
 pub fn force(c: &JkrConstants, a: f64) -> f64 {
     let alpha = a / c.a0;
@@ -234,7 +234,7 @@ pub fn force(c: &JkrConstants, a: f64) -> f64 {
 }
 
 /// Potential U(a) = 4·6^{1/3} F_c δ_c [(4/5)α⁵ − (4/3)α^{7/2} + (1/3)α²] [erg], zero at
-/// a = 0, with dU/dδ = F (Wada et al. 2007 Eq. 9; md-model §2).
+/// a = 0, with dU/dδ = F (Wada et al. 2007 Eq. 9; model.md §2).
 #[inline]
 pub fn potential(c: &JkrConstants, a: f64) -> f64 {
     let alpha = a / c.a0;

@@ -4,7 +4,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 /// Rotates a body-fixed unit vector over one step by the grain's rotation
-/// θ = ωΔt + ½ω̇Δt² (second-order Taylor of q̇ = ½(0, ω)⊗q; md-model §3.1), then
+/// θ = ωΔt + ½ω̇Δt² (second-order Taylor of q̇ = ½(0, ω)⊗q; model.md §3.1), then
 /// renormalises.
 #[inline]
 pub fn rotate(

@@ -1,11 +1,11 @@
-//! Rolling spring (Dominik & Tielens 1997; Wada et al. 2007 §2.4; md-model §3.3).
+//! Rolling spring (Dominik & Tielens 1997; Wada et al. 2007 §2.4; model.md §3.3).
 
 use nalgebra::Vector3;
 
 use super::pointers::correction_factor;
 
 /// The pointer correction c = (1 − ξ_crit/|D|) D for D = lever·(n1 + n_other), or
-/// `None` below the threshold (md-model §3.5 step 2).
+/// `None` below the threshold (model.md §3.5 step 2).
 #[inline]
 fn correction(
     n1: &Vector3<f64>,

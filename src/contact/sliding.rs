@@ -1,4 +1,4 @@
-//! Sliding spring (Wada et al. 2007 §2.3; md-model §3.2), particle–particle.
+//! Sliding spring (Wada et al. 2007 §2.3; model.md §3.2), particle–particle.
 
 use nalgebra::Vector3;
 
@@ -14,7 +14,7 @@ pub fn zeta(n1: &Vector3<f64>, n2: &Vector3<f64>, nc: &Vector3<f64>) -> (Vector3
 }
 
 /// Inelastic limit: if |ξ_s| = r|ζ| > ξ_crit, moves both pointers so that the
-/// displacement returns to the threshold (md-model §3.5 step 1). Returns the slip
+/// displacement returns to the threshold (model.md §3.5 step 1). Returns the slip
 /// |ξ_s| − ξ_crit if it fired (the energy dissipated is k_s ξ_crit × slip).
 /// Kept out of line: it fires on few contacts per step.
 #[cold]
@@ -42,7 +42,7 @@ pub fn limit(
     Some(dn - xi_crit)
 }
 
-/// ζ after the inelastic limit (if `inelastic`; md-model §3.5 step 1), computed once; returns
+/// ζ after the inelastic limit (if `inelastic`; model.md §3.5 step 1), computed once; returns
 /// (ζ, Δn·n_c, slip) with slip > 0 if the limit fired.
 #[inline(always)]
 pub fn limited_zeta(
@@ -78,7 +78,7 @@ pub fn force_torque_from(
 }
 
 /// Force on grain i, torque on i and torque on j from U_s = ½ k_s r² |ζ|²
-/// (md-model §3.2): F_i = k_s r² (Δn·n_c)/d ζ, τ_i = −k_s r² n1×ζ, τ_j = k_s r² n2×ζ.
+/// (model.md §3.2): F_i = k_s r² (Δn·n_c)/d ζ, τ_i = −k_s r² n1×ζ, τ_j = k_s r² n2×ζ.
 #[inline]
 pub fn force_torque(
     k_s: f64,

@@ -1,7 +1,7 @@
-//! Twisting spring (Dominik & Tielens 1997; Wada et al. 2007 §2.5; md-model §3.4).
+//! Twisting spring (Dominik & Tielens 1997; Wada et al. 2007 §2.5; model.md §3.4).
 
 /// Integrates the twisting angle over one step: φ += Δt (Δω^n + ½Δt Δω̇^n)·n_c^{n+1}
-/// (md-model §3.4, the new normal on both ends: it turns by O(Δt) per step), written with
+/// (model.md §3.4, the new normal on both ends: it turns by O(Δt) per step), written with
 /// the grains' rotation vectors of the step θ = Δt ω + ½Δt² ω̇
 /// ([`crate::contact::pointers::rotation_vector`]): φ += (θ_i − θ_j)·n_c.
 #[inline]
@@ -15,7 +15,7 @@ pub fn advance_by(
 }
 
 /// Inelastic limit on |φ| (both signs; the original code limits only φ > 0, a bug,
-/// md-model §3.5 step 4). Returns the limited angle.
+/// model.md §3.5 step 4). Returns the limited angle.
 #[inline]
 pub fn limit(phi: f64, phi_crit: f64) -> f64 {
     if phi.abs() > phi_crit {
@@ -26,7 +26,7 @@ pub fn limit(phi: f64, phi_crit: f64) -> f64 {
 }
 
 /// Energy dissipated by a limit: the work k_t φ_crit (|φ| − φ_crit) of the yield torque
-/// over the slip (md-model §3.5 note 5).
+/// over the slip (model.md §3.5 note 5).
 #[inline]
 pub fn dissipation(k_t: f64, phi: f64, phi_crit: f64) -> f64 {
     k_t * phi_crit * (phi.abs() - phi_crit).max(0.0)

@@ -1,4 +1,4 @@
-//! Fits a box of plane walls around a sample (md-model §4.1, §4.6).
+//! Fits a box of plane walls around a sample (model.md §4.1, §4.6).
 //!
 //! Our wall surface is the plane itself (a grain touches when its centre is closer than
 //! r), unlike the original slab of half-thickness r. A fitted plane therefore sits at the
@@ -14,7 +14,7 @@ use crate::walls::{Wall, WallModifiers};
 
 type V3 = Vector3<f64>;
 
-/// Default gap between the outermost grain surface and a fitted wall, in radii (md-model §4.1: 1.0001 r − r).
+/// Default gap between the outermost grain surface and a fitted wall, in radii (model.md §4.1: 1.0001 r − r).
 pub const DEFAULT_GAP_RADII: f64 = 1e-4;
 
 /// Index of the bottom plate (inward normal +y) in every fitted box.
@@ -32,7 +32,7 @@ pub struct BoxWalls {
 }
 
 impl BoxWalls {
-    /// Base area = interior x·z extent [cm²] (md-model §4.3: the lateral area between side-wall surfaces).
+    /// Base area = interior x·z extent [cm²] (model.md §4.3: the lateral area between side-wall surfaces).
     pub fn base_area(&self) -> f64 {
         self.size.x * self.size.z
     }

@@ -1,7 +1,7 @@
-//! Compression test for Σ(φ) (Seizinger et al. 2012 procedure; md-model §7.4): the cake
+//! Compression test for Σ(φ) (Seizinger et al. 2012 procedure; model.md §7.4): the cake
 //! in a 6-wall box, only the top wall moving down at constant speed; Σ(φ) = top-wall
 //! pressure along the loading curve, φ = φ_box. Also static compaction of a sample to a
-//! target φ ([P] §3.1; md-model §6.4 uniaxial variant), used for SC cakes.
+//! target φ ([P] §3.1; model.md §6.4 uniaxial variant), used for SC cakes.
 
 use std::collections::BTreeMap;
 
@@ -37,9 +37,9 @@ fn default_grid() -> Vec<f64> {
 pub struct CompressionParams {
     /// Top-wall speed [cm s⁻¹] ([P] §3.1: about 1 for static compaction).
     pub wall_speed_cm_s: f64,
-    /// Stop once φ_box reaches this (or the box height falls below 4 r, md-model §8.5).
+    /// Stop once φ_box reaches this (or the box height falls below 4 r, model.md §8.5).
     pub phi_stop: f64,
-    /// Side-wall rolling and sliding modifiers (md-model §4.6: 0.001) and compression.
+    /// Side-wall rolling and sliding modifiers (model.md §4.6: 0.001) and compression.
     pub side_rolling: f64,
     pub side_sliding: f64,
     pub side_compression: f64,
@@ -175,7 +175,7 @@ struct Block {
 }
 
 /// The top wall moving down at constant speed until φ_box ≥ `phi_stop` or the box height
-/// falls below 4 r (md-model §8.5), with block averages of the wall pressures.
+/// falls below 4 r (model.md §8.5), with block averages of the wall pressures.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct CompressPhase {
     /// Interior x and z extent when there are no side walls [cm].
@@ -214,7 +214,7 @@ impl CompressPhase {
         let area = self.lateral.0 * self.lateral.1;
         let size = box_walls::interior(&sim.walls, self.lateral);
         let phi = box_walls::phi_box(sim.len(), &sim.material, &size);
-        // Σ = compressive normal force on the top wall / base area (md-model §7.4).
+        // Σ = compressive normal force on the top wall / base area (model.md §7.4).
         self.block.add(&[
             phi,
             sim.walls[TOP].normal_pressure_pa(area),
@@ -239,7 +239,7 @@ impl CompressPhase {
     }
 }
 
-/// Static compaction (md-model §6.4, uniaxial) as resumable state: a fitted 6-wall box,
+/// Static compaction (model.md §6.4, uniaxial) as resumable state: a fitted 6-wall box,
 /// the top wall moving down to `target_phi`, a hold, then the walls removed. The sample
 /// stays in the simulation.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -339,7 +339,7 @@ pub fn phi_key(phi: f64) -> String {
     format!("{}", (phi * 1000.0).round() / 1000.0)
 }
 
-/// The compression test (md-model §7.4) as a resumable driver.
+/// The compression test (model.md §7.4) as a resumable driver.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Compression {
     p: CompressionParams,

@@ -1,5 +1,5 @@
-//! Strength experiments on a sample: tensile ([P] §4.1; md-model §7.2), shear ([P] §5.1;
-//! md-model §7.3) and compression (Σ(φ); md-model §7.4), the box fitting they share and
+//! Strength experiments on a sample: tensile ([P] §4.1; model.md §7.2), shear ([P] §5.1;
+//! model.md §7.3) and compression (Σ(φ); model.md §7.4), the box fitting they share and
 //! the strength extraction. Choices where the spec is open are listed in
 //! `docs/experiments.md`.
 
@@ -40,7 +40,7 @@ pub struct Outcome {
     pub tables: Vec<(String, Series, String)>,
 }
 
-/// How the push distance is split between the plates (md-model §10.5).
+/// How the push distance is split between the plates (model.md §10.5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum PushMode {
@@ -51,7 +51,7 @@ pub enum PushMode {
     Total,
 }
 
-/// The push phase that fixes the plates to the sample ([P] §4.1; md-model §7.2 step 1).
+/// The push phase that fixes the plates to the sample ([P] §4.1; model.md §7.2 step 1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Push {
@@ -135,7 +135,7 @@ pub trait Driver: Serialize + DeserializeOwned {
     fn finish(self, sim: &Simulation, cx: &Cx) -> Result<Outcome, RunError>;
 }
 
-/// The push phase ([P] §4.1; md-model §7.2 step 1) as resumable state: the bottom plate
+/// The push phase ([P] §4.1; model.md §7.2 step 1) as resumable state: the bottom plate
 /// moves up and the top plate down by `per_wall` each at `speed`, then both hold still for
 /// `hold` steps.
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -1,5 +1,5 @@
 //! The phases the tensile and shear tests share, as resumable state ([P] §4.1, §5.1;
-//! md-model §7.2–7.3): optional static precompaction, a box fitted around the sample, the
+//! model.md §7.2–7.3): optional static precompaction, a box fitted around the sample, the
 //! plates pushed in and held, every contact reset and the glue switched on, then the
 //! test's own main phase (pull or shear).
 
@@ -46,7 +46,7 @@ pub(crate) struct PlateStart {
     pub push_steps: u64,
     /// Wall contacts at the end of the push, before the reset.
     pub wall_contacts_push: u64,
-    /// n_c at the end of the push, before the contact reset (md-model §7.1): the
+    /// n_c at the end of the push, before the contact reset (model.md §7.1): the
     /// difference to n_c after it counts the bonds the reset cut (stretched past 2r).
     #[serde(default)]
     pub nc_before_reset: f64,
@@ -166,7 +166,7 @@ impl<S: PlateSpec> PlateRun<S> {
         Ok(Phase::Push { fit, push })
     }
 
-    /// md-model §7.1: stretched bonds are lost and every spring relaxed; then the glue
+    /// model.md §7.1: stretched bonds are lost and every spring relaxed; then the glue
     /// goes on at both plates and the main phase starts.
     fn begin_main(
         &self,

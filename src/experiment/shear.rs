@@ -1,4 +1,4 @@
-//! Shear test ([P] §5.1; md-model §7.3): a 6-wall box fitted only to measure the base
+//! Shear test ([P] §5.1; model.md §7.3): a 6-wall box fitted only to measure the base
 //! area, then top and bottom plates only; plates pushed in, contacts reset, the top plate
 //! moved along +x at constant speed with fixed vertical positions and the glue on.
 //! Shear strength = maximum tangential traction; the normal load is recorded.
@@ -150,7 +150,7 @@ impl PlateSpec for ShearSpec {
         &self.0.push
     }
 
-    /// md-model §7.3 step 1: the 6-wall box only measures the area; top and bottom remain.
+    /// model.md §7.3 step 1: the 6-wall box only measures the area; top and bottom remain.
     fn fit_box(&self, sim: &Simulation) -> Result<(BoxWalls, Vec<Wall>), InputError> {
         let bx = box_walls::fit_box(
             &sim.pos,

@@ -1,5 +1,5 @@
 //! Strength extraction: block-averaged plate forces, the peak of the smoothed curve with
-//! its displacement, the top/bottom spread, and where the sample ruptured (md-model §7.2
+//! its displacement, the top/bottom spread, and where the sample ruptured (model.md §7.2
 //! step 5, §10.12).
 
 use nalgebra::Vector3;
@@ -10,7 +10,7 @@ use crate::sample::Sample;
 
 type V3 = Vector3<f64>;
 
-/// Which plate's curve defines the strength (md-model §10.12).
+/// Which plate's curve defines the strength (model.md §10.12).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum PlateChoice {
@@ -22,7 +22,7 @@ pub enum PlateChoice {
     Bottom,
 }
 
-/// Non-overlapping block average of a per-step signal (md-model §7.3 step 5 form).
+/// Non-overlapping block average of a per-step signal (model.md §7.3 step 5 form).
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct BlockMean {
     sum: Vec<f64>,
@@ -175,7 +175,7 @@ pub struct Rupture {
     pub crossing_bonds: usize,
     /// Σ |n_y| of those bonds (their projection on the pull axis at the start).
     pub crossing_projection: f64,
-    /// Rupture within `plate_zone` of a plate: the glue was too weak (md-model §4.5).
+    /// Rupture within `plate_zone` of a plate: the glue was too weak (model.md §4.5).
     pub at_plate: bool,
 }
 

@@ -1,4 +1,4 @@
-//! Tensile test ([P] §4.1; md-model §7.2): the sample in a box of walls, top and bottom
+//! Tensile test ([P] §4.1; model.md §7.2): the sample in a box of walls, top and bottom
 //! plates pushed in, contacts reset, then the top plate pulled up at constant speed with
 //! the glue on; tension = normal plate force / initial base area, strength = its maximum.
 
@@ -38,7 +38,7 @@ pub struct TensileParams {
     pub pull_ramp_um: f64,
     /// Push phase (`[experiment.push]`).
     pub push: Push,
-    /// Side walls during push and pull (frictionless, adhesive: md-model §4.6).
+    /// Side walls during push and pull (frictionless, adhesive: model.md §4.6).
     pub side_walls: bool,
     /// Gap between the outermost grain surface and a fitted wall, in radii.
     pub gap_radii: f64,
@@ -56,7 +56,7 @@ pub struct TensileParams {
     /// blocks carry the elastic ringing the push left behind, whose spike must not pass
     /// for the peak (a porous cake stopped at 0.03 µm before its real peak at 6 µm).
     pub stop_after_um: f64,
-    /// Compact the sample first (static compaction, md-model §6.4): `[experiment.precompact]`.
+    /// Compact the sample first (static compaction, model.md §6.4): `[experiment.precompact]`.
     pub precompact: Option<Precompact>,
 }
 
@@ -174,7 +174,7 @@ pub(crate) struct Pull {
     series: Series,
 }
 
-/// Side walls of the tensile box: frictionless, adhesive (md-model §4.6).
+/// Side walls of the tensile box: frictionless, adhesive (model.md §4.6).
 const SIDE: WallModifiers = WallModifiers {
     compression: 1.0,
     rolling: 0.0,

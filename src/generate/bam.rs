@@ -1,4 +1,4 @@
-//! Ballistic aggregation and migration, BAM (Shen et al. 2008; md-model §6.2; [P] §3.2).
+//! Ballistic aggregation and migration, BAM (Shen et al. 2008; model.md §6.2; [P] §3.2).
 //!
 //! Grains are shot one by one at the growing aggregate. At the first touch (1 contact at
 //! d_eq) the grain migrates, with probability m₁, to a spot touching two grains, and with
@@ -102,7 +102,7 @@ impl BamParams {
         }
     }
 
-    /// The original code's choices (md-model §6.2 and §10.8).
+    /// The original code's choices (model.md §6.2 and §10.8).
     pub fn original(particles: usize, migration: Migration, m1: f64, m2: f64) -> Self {
         Self {
             trajectory: Trajectory::ThroughSeed,
@@ -299,13 +299,13 @@ impl Search<'_> {
     }
 }
 
-/// Cell width of the original's neighbour grid, in radii (md-model §5.4: 2.1 r).
+/// Cell width of the original's neighbour grid, in radii (model.md §5.4: 2.1 r).
 pub const ORIGINAL_CELL_RADII: f64 = 2.1;
 
-/// Puts the migration neighbours of p1 into the original's scan order (md-model §6.2
+/// Puts the migration neighbours of p1 into the original's scan order (model.md §6.2
 /// step 5), which decides the spot a first-found ("random") migration takes: gathered
 /// cell by cell from a grid of cells 2.1 r wide with boundaries at multiples of the
-/// width from the origin (md-model §5.4), then the list reversed with probability ½.
+/// width from the origin (model.md §5.4), then the list reversed with probability ½.
 /// The order of the cells and within a cell is not documented: here cells in
 /// lexicographic (x, y, z) order, ascending index inside a cell. What matters is that
 /// the order carries no bias for the grain's age: an index-sorted list (oldest first)
@@ -513,7 +513,7 @@ pub fn bam_with_stats(
         sum += x;
         progress_tick(progress, positions.len());
     }
-    // Centre the CMS on the origin (md-model §6.2 step 8).
+    // Centre the CMS on the origin (model.md §6.2 step 8).
     let cms = positions.iter().fold(Vector3::zeros(), |a, p| a + p) / positions.len() as f64;
     positions.iter_mut().for_each(|p| *p -= cms);
     let name = match params.migration {

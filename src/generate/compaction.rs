@@ -1,5 +1,5 @@
-//! Static compaction (md-model §6.4; [P] §3.1), stabilisation of compact samples
-//! (md-model §6.5; [P] §3.1) and the expansion test after unloading ([P] §3.1: samples
+//! Static compaction (model.md §6.4; [P] §3.1), stabilisation of compact samples
+//! (model.md §6.5; [P] §3.1) and the expansion test after unloading ([P] §3.1: samples
 //! above φ ≈ 0.45 expand once the walls are removed).
 //!
 //! Compaction: the base sample (an RBD cake by default) is put into a box of six plane
@@ -8,7 +8,7 @@
 //! speaks of "the compacting wall" and of the compaction direction; `main_wall_compactor`
 //! and the CUDA tool do the same); `isotropic`: all six walls move inward
 //! (`main_compactor`). Wall modifiers: compression 1, rolling = sliding = 0.001 on all walls
-//! (md-model §4.6), configurable. At each target φ (ascending) the walls stop, optionally
+//! (model.md §4.6), configurable. At each target φ (ascending) the walls stop, optionally
 //! hold for `hold_steps`, the state is taken as a sample (stabilised when φ exceeds
 //! `stabilisation.above_phi` and `stabilise` is on), optionally written to a file, and the
 //! compaction goes on in the same box (the original re-fits a fresh box at the same place).
@@ -44,11 +44,11 @@ type V3 = Vector3<f64>;
 pub const MAX_TARGET_PHI: f64 = 0.70;
 /// Default wall speed [cm s⁻¹] ([P] §3.1: "a typical speed of the compacting wall is 1 cm/s").
 pub const DEFAULT_WALL_SPEED_CM_S: f64 = 1.0;
-/// Default wall rolling and sliding modifiers of the compaction box (md-model §4.6).
+/// Default wall rolling and sliding modifiers of the compaction box (model.md §4.6).
 pub const DEFAULT_WALL_FRICTION: f64 = 0.001;
 /// Stabilise above this φ by default ([P] §3.1: elastic loading above ≈ 0.45).
 pub const DEFAULT_STABILISE_ABOVE_PHI: f64 = 0.45;
-/// Smallest disturbance amplitude δ_max in radii (md-model §6.5; the original takes it on
+/// Smallest disturbance amplitude δ_max in radii (model.md §6.5; the original takes it on
 /// the command line, no default exists, §10.11): 0.005 r = 3 nm for r = 0.6 µm.
 pub const DEFAULT_DISTURBANCE_RADII: f64 = 0.005;
 /// δ_max is at least this many times the largest pair overlap of the loaded sample: the
@@ -65,14 +65,14 @@ pub const DEFAULT_MAX_ROUNDS: u32 = 4;
 /// fraction of the adhesive pressure scale p_c = F_c/(2r)² (3.9·10⁴ Pa for silicate,
 /// r = 0.6 µm); measured: |p| ≲ 100 Pa unloaded, ≳ 2·10⁴ Pa when the chains survived.
 pub const DEFAULT_RESIDUAL_PRESSURE_PC: f64 = 0.01;
-/// Default time in the static box with contact damping [s] (md-model §6.5 step 5; §10.11):
+/// Default time in the static box with contact damping [s] (model.md §6.5 step 5; §10.11):
 /// ≈ 10⁴ steps of P_slide/40.
 pub const DEFAULT_DAMPING_TIME_S: f64 = 2e-6;
-/// Steps with velocity damping at the end of the stabilisation (md-model §6.5 step 6).
+/// Steps with velocity damping at the end of the stabilisation (model.md §6.5 step 6).
 pub const DEFAULT_FINAL_STEPS: u64 = 8000;
-/// Velocity-damping factor of those steps (md-model §6.5 step 6: 0.999).
+/// Velocity-damping factor of those steps (model.md §6.5 step 6: 0.999).
 pub const DEFAULT_FINAL_VELOCITY_FACTOR: f64 = 0.999;
-/// Test φ every this many steps during compaction (0.4 pm of wall travel at 1 cm/s).
+/// Test φ every this many steps during compaction (39 pm of wall travel at 1 cm/s, Δt = 0.2 ns).
 pub const CHECK_EVERY: u64 = 20;
 
 /// Which walls move.
@@ -97,7 +97,7 @@ pub enum PhiMeasure {
     Box,
 }
 
-/// `[sample.stabilisation]` (md-model §6.5; defaults documented in docs/generators.md).
+/// `[sample.stabilisation]` (model.md §6.5; defaults documented in docs/generators.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StabiliseParams {
@@ -200,7 +200,7 @@ pub struct CompactionSpec {
     pub targets_phi: Vec<f64>,
     #[serde(default)]
     pub measure: PhiMeasure,
-    /// Rolling and sliding modifiers of all compaction walls (md-model §4.6: 0.001).
+    /// Rolling and sliding modifiers of all compaction walls (model.md §4.6: 0.001).
     #[serde(default = "default_friction")]
     pub wall_rolling: f64,
     #[serde(default = "default_friction")]
@@ -215,7 +215,7 @@ pub struct CompactionSpec {
     /// Steps with the walls at rest at each target before the sample is taken.
     #[serde(default)]
     pub hold_steps: u64,
-    /// Stabilise targets above `stabilisation.above_phi` (md-model §6.5).
+    /// Stabilise targets above `stabilisation.above_phi` (model.md §6.5).
     #[serde(default = "yes")]
     pub stabilise: bool,
     #[serde(default)]
@@ -309,7 +309,7 @@ impl CompactionSpec {
         if !(s.final_velocity_factor > 0.0 && s.final_velocity_factor <= 1.0) {
             return Err(InputError::invalid(
                 "sample.stabilisation.final_velocity_factor",
-                "give a damping factor in (0, 1] (md-model §6.5: 0.999)",
+                "give a damping factor in (0, 1] (docs/model.md §6.5: 0.999)",
             ));
         }
         self.expansion.relax.validate("sample.expansion.relax")?;
@@ -462,9 +462,9 @@ fn prov(seed: u64, params: serde_json::Value) -> Provenance {
     }
 }
 
-/// Stabilises a compact sample (md-model §6.5, in its order): a static six-wall box
+/// Stabilises a compact sample (model.md §6.5, in its order): a static six-wall box
 /// fitted to the compacted grains, frictionless and adhesive (compression 1, rolling =
-/// sliding = 0, twisting 1); contacts reset (md-model §7.1); every grain with more than
+/// sliding = 0, twisting 1); contacts reset (model.md §7.1); every grain with more than
 /// 3 contacts shifted by U[0, δ_max) along an isotropic direction and the contacts
 /// re-detected; `damping_time_s` with contact damping (gravity per `p.gravity`); contacts
 /// reset again; `final_steps` with velocity damping, still in the box. Velocities start
@@ -497,7 +497,7 @@ pub fn stabilise(
     Ok(st.finish(sample.provenance.clone()))
 }
 
-/// Stage of a stabilisation round (md-model §6.5 steps 5 and 6).
+/// Stage of a stabilisation round (model.md §6.5 steps 5 and 6).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 enum StabStage {
     /// Step 5: contact damping in the static box (gravity per the parameters).
@@ -518,7 +518,7 @@ pub struct Stabiliser {
     effects: Effects,
     /// Time step [s].
     dt: f64,
-    /// The static frictionless box fitted to the undisturbed grains (md-model §6.5 step 2).
+    /// The static frictionless box fitted to the undisturbed grains (model.md §6.5 step 2).
     walls: Vec<Wall>,
     /// Unloaded below this wall pressure [Pa].
     limit_pa: f64,
@@ -563,7 +563,7 @@ impl Stabiliser {
             sliding: 0.0,
             twisting: 1.0,
         };
-        // md-model §6.5 step 2: the box around the compacted (undisturbed) grains.
+        // model.md §6.5 step 2: the box around the compacted (undisturbed) grains.
         let bx = box_walls::fit_box(&s.positions, material, p.gap_radii, true, frictionless)?;
         let walls = with_modifiers(bx.walls, frictionless);
         // Pressure scale of adhesive contacts, p_c = F_c/(2r)² [Ba → Pa].
@@ -686,7 +686,7 @@ impl Stabiliser {
     }
 }
 
-/// md-model §6.5 steps 3–5 set up: contacts of `s` reset, every grain with more than 3
+/// model.md §6.5 steps 3–5 set up: contacts of `s` reset, every grain with more than 3
 /// contacts shifted by U[0, `dmax`) along an isotropic direction (unless that brings it
 /// closer than r to a wall), contacts re-detected; the simulation of the damping stage in
 /// the static box `walls`.
@@ -996,7 +996,7 @@ impl Compactor {
                         return Err(InputError::invalid(
                             "sample.targets_phi",
                             format!(
-                                "the box is thinner than 4 r (md-model §6.4 stop) at φ = {:.4} before target {target} was reached: give a lower target or a thicker base sample",
+                                "the box is thinner than 4 r (docs/model.md §6.4 stop) at φ = {:.4} before target {target} was reached: give a lower target or a thicker base sample",
                                 phi_now(sim, material, spec.measure)
                             ),
                         )

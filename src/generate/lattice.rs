@@ -1,4 +1,4 @@
-//! Close-packed lattice with random site occupancy (md-model §6.3; [P] Fig. 1 "hexagonal").
+//! Close-packed lattice with random site occupancy (model.md §6.3; [P] Fig. 1 "hexagonal").
 //!
 //! Close-packed layers lie in the x–z plane and stack along y (vertical), spacing d_eq, so
 //! every nearest-neighbour pair sits exactly at the equilibrium distance. Stacking ABC (fcc,

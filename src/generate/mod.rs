@@ -1,4 +1,4 @@
-//! Sample generators (md-model §6; [P] §3): random ballistic deposition, ballistic
+//! Sample generators (model.md §6; [P] §3): random ballistic deposition, ballistic
 //! aggregation and migration, close-packed lattices, slicing, and the `[sample]` entry
 //! point [`GeneratorSpec`]. Every generator places contacts at exactly d_eq = 2r − δ₀ and
 //! creates the contact list geometrically (pairs closer than 2r, relaxed pointers, δ_stored
@@ -53,7 +53,7 @@ pub(crate) fn software() -> String {
     format!("dustcal {}", env!("CARGO_PKG_VERSION"))
 }
 
-/// Isotropic unit vector: cos θ uniform in [−1, 1], azimuth uniform in [0, 2π) (md-model §1.1).
+/// Isotropic unit vector: cos θ uniform in [−1, 1], azimuth uniform in [0, 2π) (model.md §1.1).
 pub(crate) fn random_unit_vector(rng: &mut ChaCha8Rng) -> Vector3<f64> {
     let cos_t = 2.0 * rng.random::<f64>() - 1.0;
     let phi = std::f64::consts::TAU * rng.random::<f64>();
@@ -166,9 +166,9 @@ pub enum GeneratorSpec {
     /// A dustcal sample file (.dcs).
     Load { path: PathBuf },
     /// Static compaction of a base sample in a box of moving walls, with stabilisation of
-    /// compact targets (md-model §6.4–6.5; [`compaction`]).
+    /// compact targets (model.md §6.4–6.5; [`compaction`]).
     Compaction(Box<CompactionSpec>),
-    /// Relaxation of a base sample until its kinetic energy is damped away (md-model §6.6).
+    /// Relaxation of a base sample until its kinetic energy is damped away (model.md §6.6).
     Relax(Box<RelaxSpec>),
 }
 

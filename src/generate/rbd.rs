@@ -1,4 +1,4 @@
-//! Random ballistic deposition onto a floor (md-model §6.1; [P] §3.1). y is vertical.
+//! Random ballistic deposition onto a floor (model.md §6.1; [P] §3.1). y is vertical.
 //!
 //! Grains fall straight down (−y) at uniform random (x, z) in [r, X−r] × [r, Z−r] and stick
 //! where they first touch a deposited grain (at d_eq) or the floor (y = r). Hit-and-stick,
@@ -103,7 +103,7 @@ fn landing_height(
     if best.is_finite() { best.max(r) } else { r }
 }
 
-/// Random ballistic deposition (md-model §6.1). Deterministic for a given seed.
+/// Random ballistic deposition (model.md §6.1). Deterministic for a given seed.
 pub fn rbd(material: &Material, params: &RbdParams, seed: u64) -> Result<Sample, InputError> {
     rbd_with_progress(material, params, seed, None)
 }

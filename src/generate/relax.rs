@@ -1,7 +1,7 @@
-//! Relaxation of a sample until its kinetic energy is damped away (md-model §5.3, §6.6).
+//! Relaxation of a sample until its kinetic energy is damped away (model.md §5.3, §6.6).
 //!
 //! Two damping channels can remove the energy: the global velocity damping v, ω ← f·v,
-//! f·ω after each step (md-model §5.3; the cake preparator uses f = 0.999, the CUDA relax
+//! f·ω after each step (model.md §5.3; the cake preparator uses f = 0.999, the CUDA relax
 //! 0.99), or only the contacts' own viscoelastic normal damping (the engine's `effects`).
 //! The run stops once the kinetic energy per grain (translational plus rotational) falls
 //! below `ke_per_grain_fcdc`·F_c δ_c; a guard of `max_steps` either fails with a message
@@ -14,10 +14,10 @@ use crate::effects::Damping;
 use crate::engine::Simulation;
 use crate::error::{InputError, RunError};
 
-/// Default kinetic-energy threshold per grain, in units of F_c δ_c (≈ v_rms 0.03 cm/s
-/// for silicate r = 0.6 µm, i.e. ~3 % of the 1 cm/s compaction speed).
+/// Default kinetic-energy threshold per grain, in units of F_c δ_c (≈ v_rms 0.008 cm/s
+/// for silicate r = 0.6 µm, i.e. ~1 % of the 1 cm/s compaction speed).
 pub const DEFAULT_KE_PER_GRAIN_FCDC: f64 = 1e-6;
-/// Default velocity-damping factor per step (md-model §6.6: CUDA relaxation uses 0.99).
+/// Default velocity-damping factor per step (model.md §6.6: CUDA relaxation uses 0.99).
 pub const DEFAULT_VELOCITY_FACTOR: f64 = 0.99;
 /// Default most steps of one relaxation.
 pub const DEFAULT_MAX_STEPS: u64 = 200_000;
@@ -26,7 +26,7 @@ pub const DEFAULT_MAX_STEPS: u64 = 200_000;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RelaxDamping {
-    /// Global velocity damping v, ω ← f·v, f·ω per step (md-model §5.3).
+    /// Global velocity damping v, ω ← f·v, f·ω per step (model.md §5.3).
     #[default]
     Velocity,
     /// Only the contact damping of the effects (viscoelastic by default); no global factor.
@@ -59,8 +59,8 @@ pub struct RelaxParams {
     pub max_steps: u64,
     /// Test the threshold every this many steps.
     pub check_every: u64,
-    /// Reset the contacts (md-model §7.1) every this many steps (0 = never; the CUDA
-    /// relax uses 250, md-model §6.6).
+    /// Reset the contacts (model.md §7.1) every this many steps (0 = never; the CUDA
+    /// relax uses 250, model.md §6.6).
     pub reset_every: u64,
     pub on_max_steps: OnMaxSteps,
 }
@@ -86,7 +86,7 @@ impl RelaxParams {
             return Err(InputError::invalid(
                 format!("{key}.velocity_factor"),
                 format!(
-                    "{} is not a damping factor: give f in (0, 1) (md-model §5.3: 0.999 cake preparator, 0.99 CUDA relax)",
+                    "{} is not a damping factor: give f in (0, 1) (docs/model.md §5.3: 0.999 cake preparator, 0.99 CUDA relax)",
                     self.velocity_factor
                 ),
             ));

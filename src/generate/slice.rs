@@ -1,5 +1,5 @@
 //! Slicing a cuboid out of a larger aggregate and keeping its largest connected fragment
-//! (md-model §6.2 "Cake from BAM": `sliceBox` + `filterFragments`).
+//! (model.md §6.2 "Cake from BAM": `sliceBox` + `filterFragments`).
 
 use nalgebra::Vector3;
 

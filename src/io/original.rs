@@ -1,5 +1,5 @@
 //! Importer of the original C++ code's binary sample files, `DATA_FILE_VERSION_1_10`
-//! (md-model §7.5). Layout (x86-64, little endian; sizes in bytes):
+//! (model.md §7.5). Layout (x86-64, little endian; sizes in bytes):
 //!
 //! | field | size |
 //! |---|---|
@@ -244,7 +244,7 @@ pub fn import_original_bytes(
     let stored = if remaining == declared * CONTACT_BYTES {
         declared
     } else if n_contacts == 0 && remaining == 0 {
-        // saveToFile(save_contacts = false) still writes the wall-contact count (md-model §7.5).
+        // saveToFile(save_contacts = false) still writes the wall-contact count (model.md §7.5).
         notes.push(format!("the file claims {n_wall_contacts} wall contacts but stores none (saved without contacts)"));
         0
     } else if remaining < declared * CONTACT_BYTES {
