@@ -1,4 +1,4 @@
-//! Scaling of the grain engine (issue 8): one full step (Verlet-skin check, contacts,
+//! Scaling of the grain engine: one full step (Verlet-skin check, contacts,
 //! all effects, integrator) on BAM cakes (center migration, m1 = 1, m2 = 0.85, n_c ≈
 //! 5.7) of 2·10³, 2·10⁴ and 2·10⁵ grains on 1 and 2 threads, and the BAM growth of 10⁵
 //! grains. Run: `cargo bench --bench scaling` (≈ 5 min; one group:

@@ -1,12 +1,12 @@
 //! What a synchronisation point costs on this machine, at the granularity of an engine step
-//! (issue 8; docs/performance.md, session 7). A synthetic per-element workload over 2,000
+//! (docs/performance.md, "Threads"). A synthetic per-element workload over 2,000
 //! elements is run in `PHASES` phases per step, three ways:
 //! - `free`: each of two threads does its half of every phase with no synchronisation at
 //!   all (the machine's ceiling);
 //! - `team`: the same halves with a spin barrier after every phase (one long-lived team
-//!   per run, as the engine's step has used since session 7);
+//!   per run, as the engine's step uses);
 //! - `rayon`: one `par_chunks_mut` region per phase, chunked like the engine's per-grain
-//!   passes (the engine's shape before session 7; still its fallback).
+//!   passes (the engine's fallback where no team runs).
 //!
 //! `cargo run --release --example sync_cost -- WORK PHASES STEPS`; WORK is the cost per
 //! element and phase (11 ≈ 40 µs, 33 ≈ 120 µs per phase on one thread here).

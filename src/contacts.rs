@@ -76,7 +76,7 @@ pub struct PairList {
 
 /// Grains per work chunk of the per-grain passes and of the pair kernel: about 1/32 of
 /// the grains, between 64 and 2048, so that a small cake still gives both threads many
-/// items (issue 8). Set by the grain count alone, never by the thread count or the
+/// items. Set by the grain count alone, never by the thread count or the
 /// candidates, so that every grain's sum is formed in the same order on any number of
 /// threads and with any Verlet skin (the near/far split of [`PairList`] depends on the
 /// chunks).
@@ -122,7 +122,7 @@ impl PairList {
             }
         };
         // The exact new length first (a counting pass of the same merge), so that every
-        // array is allocated once at its final size (peak memory, issue 8).
+        // array is allocated once at its final size (peak memory of a rebuild).
         let mut len = 0;
         for (i, cand) in candidates.iter().enumerate() {
             merge(&old, old_range(i), cand, |_| len += 1);

@@ -182,7 +182,7 @@ static PREFETCH_OFF: AtomicBool = AtomicBool::new(false);
 
 /// How many pairs ahead of the one being evaluated grain j's data is asked for: at
 /// 200,000 grains on one thread, 16 and 32 gave +8–16 % (two windows), 64 less
-/// (`docs/performance.md`, session 11).
+/// (`docs/performance.md`, "Grain j asked for ahead of its pair").
 const PREFETCH_PAIRS: usize = 16;
 
 /// Whether the pair kernel asks for grain j's position and rotation ahead of its pair

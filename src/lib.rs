@@ -19,6 +19,7 @@ pub mod team;
 pub mod walls;
 
 pub mod calibrate;
+pub mod campaign;
 pub mod experiment;
 pub mod study;
 pub mod sweep;

@@ -46,25 +46,12 @@ enum Command {
         #[command(flatten)]
         resume: ResumeArgs,
     },
-    /// Run (or resume) a sweep: DIR/runs/…, DIR/tensile.csv | shear.csv | compression.csv.
-    Sweep {
-        /// The sweep file (TOML), e.g. sweeps/tensile-bam-quick.toml.
-        sweep: PathBuf,
-        /// Output directory (finished runs in it are skipped).
-        #[arg(long)]
-        out: PathBuf,
-        /// Runs in parallel (default: the file's `threads`, 0 = one per core).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Profile of the sweep file to apply, e.g. quick or paper (default: the file's).
-        #[arg(long)]
-        profile: Option<String>,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
-        #[command(flatten)]
-        ckpt: CheckpointArgs,
-    },
+    /// Run (or resume) a sweep: DIR/runs/…, DIR/tensile.csv | shear.csv | compression.csv;
+    /// or plan it as a campaign of batch tasks (`sweep plan`, `sweep task`, `sweep collect`).
+    #[command(
+        after_help = "Examples:\n  dustcal sweep sweeps/tensile-bam.toml --out out/tensile-bam\n  dustcal sweep sweeps/shear.toml --profile paper --out out/shear-paper\n  dustcal sweep plan sweeps/tensile-bam.toml --profile paper --out campaign/   # then campaign/submit.sh\n  dustcal sweep collect campaign/"
+    )]
+    Sweep(SweepCommand),
     /// Map out the φ–n_c relation of the sample generators (the paper's Fig. 1):
     /// DIR/phi_nc.csv and DIR/summary.json.
     PhiNc {
@@ -93,6 +80,12 @@ enum Command {
         /// No progress output.
         #[arg(long)]
         quiet: bool,
+        /// Do not run: write the profile's sweeps as a batch campaign into this directory
+        /// (`dustcal sweep plan` for every sweep; then CAMPAIGN/submit.sh).
+        #[arg(long, value_name = "CAMPAIGN")]
+        plan: Option<PathBuf>,
+        #[command(flatten)]
+        batch: BatchArgs,
         #[command(flatten)]
         ckpt: CheckpointArgs,
     },
@@ -135,9 +128,103 @@ enum StudyCommand {
         /// No progress output.
         #[arg(long)]
         quiet: bool,
+        /// Print the plan (cells and distinct runs per knob and base, runs already done in
+        /// --out) and exit without running.
+        #[arg(long)]
+        dry_run: bool,
         #[command(flatten)]
         ckpt: CheckpointArgs,
     },
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct SweepCommand {
+    #[command(subcommand)]
+    sub: Option<SweepSub>,
+    /// The sweep file (TOML), e.g. sweeps/tensile-bam.toml.
+    #[arg(required = true)]
+    sweep: Option<PathBuf>,
+    /// Output directory (finished runs in it are skipped).
+    #[arg(long, required = true)]
+    out: Option<PathBuf>,
+    /// Runs in parallel (default: the file's `threads`, 0 = one per core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Profile of the sweep file to apply, e.g. quick or paper (default: the file's).
+    #[arg(long)]
+    profile: Option<String>,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+    #[command(flatten)]
+    ckpt: CheckpointArgs,
+}
+
+#[derive(Subcommand)]
+enum SweepSub {
+    /// Write a campaign: CAMPAIGN/campaign.json (one task per run, with its expected cost),
+    /// job.sh and submit.sh (Slurm job arrays by time class). See docs/campaigns.md.
+    Plan {
+        /// The sweep file (TOML).
+        sweep: PathBuf,
+        /// Profile of the sweep file to apply.
+        #[arg(long)]
+        profile: Option<String>,
+        /// The campaign directory (new).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        batch: BatchArgs,
+    },
+    /// Run one task of a campaign (what a job-array element calls): the id from --task or
+    /// SLURM_ARRAY_TASK_ID; a finished task does nothing, an interrupted one resumes.
+    Task {
+        /// The campaign directory.
+        campaign: PathBuf,
+        /// Task id (default: $SLURM_ARRAY_TASK_ID).
+        #[arg(long)]
+        task: Option<usize>,
+        #[command(flatten)]
+        ckpt: CheckpointArgs,
+    },
+    /// Write the tables of what finished, list missing and failed tasks, write resubmit.sh.
+    Collect {
+        /// The campaign directory.
+        campaign: PathBuf,
+    },
+}
+
+/// How a campaign's tasks are run on a cluster.
+#[derive(clap::Args)]
+struct BatchArgs {
+    /// Grain-steps per second of one task, for the expected times (measured here: 3e6).
+    #[arg(long, default_value_t = dustcal::campaign::cost::DEFAULT_RATE)]
+    rate: f64,
+    /// Threads of one task (--cpus-per-task; results do not depend on it).
+    #[arg(long, default_value_t = 1)]
+    cpus_per_task: usize,
+    /// Extra #SBATCH line for job.sh, e.g. --sbatch "--partition=long" (repeatable).
+    #[arg(long)]
+    sbatch: Vec<String>,
+    /// The dustcal command on the cluster (default: this binary's path).
+    #[arg(long)]
+    dustcal: Option<String>,
+}
+
+impl BatchArgs {
+    fn options(&self) -> dustcal::campaign::PlanOptions {
+        dustcal::campaign::PlanOptions {
+            rate: self.rate,
+            threads_per_task: self.cpus_per_task,
+            sbatch_extra: self.sbatch.clone(),
+            dustcal: self.dustcal.clone().unwrap_or_else(|| {
+                std::env::current_exe()
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_else(|_| "dustcal".into())
+            }),
+        }
+    }
 }
 
 /// When long runs write their checkpoint (docs/checkpoints.md).
@@ -234,7 +321,10 @@ fn main() -> ExitCode {
     if matches!(
         cli.command,
         Command::Run { .. }
-            | Command::Sweep { .. }
+            | Command::Sweep(SweepCommand {
+                sub: None | Some(SweepSub::Task { .. }),
+                ..
+            })
             | Command::Calibrate { .. }
             | Command::Study(_)
             | Command::Sph(SphCommand { sub: None, .. })
@@ -268,38 +358,48 @@ fn main() -> ExitCode {
             };
             run(&scene, &out, &opts, generate_only)
         }
-        Command::Sweep {
+        Command::Sweep(SweepCommand {
+            sub: None,
             sweep,
             out,
             threads,
             profile,
             quiet,
             ckpt,
-        } => run_sweep(
-            &sweep,
-            &out,
+        }) => run_sweep(
+            &sweep.expect("clap requires the sweep file"),
+            &out.expect("clap requires --out"),
             threads,
             profile.as_deref(),
             quiet,
             ckpt.policy(),
         ),
+        Command::Sweep(SweepCommand { sub: Some(sub), .. }) => run_campaign(sub),
         Command::PhiNc { file, out, quiet } => {
             dustcal::generate::run_phi_nc(&file, &out, quiet).map_err(anyhow::Error::from)
         }
+        Command::Calibrate {
+            profile,
+            plan: Some(campaign),
+            batch,
+            ..
+        } => plan_calibration(&profile, &campaign, &batch),
         Command::Calibrate {
             profile,
             out,
             threads,
             quiet,
             ckpt,
+            ..
         } => run_calibrate(profile, out, threads, quiet, ckpt.policy()),
         Command::Study(StudyCommand::Accuracy {
             profile,
             out,
             threads,
             quiet,
+            dry_run,
             ckpt,
-        }) => run_study(profile, out, threads, quiet, ckpt.policy()),
+        }) => run_study(profile, out, threads, quiet, dry_run, ckpt.policy()),
         Command::Report { dir } => dustcal_report::write_report(&dir)
             .map(|r| {
                 println!(
@@ -514,6 +614,7 @@ fn run_study(
     out: Option<PathBuf>,
     threads: Option<usize>,
     quiet: bool,
+    dry_run: bool,
     checkpoint: dustcal::checkpoint::Policy,
 ) -> anyhow::Result<()> {
     // A bare name is a study of studies/: `smoke` → studies/accuracy-smoke.toml.
@@ -536,6 +637,10 @@ fn run_study(
             std::env::args().skip(1).collect::<Vec<_>>().join(" ")
         ),
     };
+    if dry_run {
+        print!("{}", dustcal::study::accuracy::plan_text(&opts)?);
+        return Ok(());
+    }
     match dustcal::study::accuracy::run(&opts)? {
         dustcal::study::accuracy::Finish::Done { report } => {
             println!("report: {}", report.display());
@@ -546,5 +651,103 @@ fn run_study(
             std::env::args().skip(1).collect::<Vec<_>>().join(" ")
         ))
         .into()),
+    }
+}
+
+fn print_plan(m: &dustcal::campaign::Manifest, campaign: &std::path::Path) {
+    let total: f64 = m.tasks.iter().map(|t| t.expected_s).sum();
+    let longest = m.tasks.iter().map(|t| t.expected_s).fold(0.0, f64::max);
+    println!(
+        "campaign {}: {} tasks of {} sweep(s), {:.1} CPU-hours expected in all, the longest task {:.1} h (at {:.2e} grain-steps/s)",
+        campaign.display(),
+        m.tasks.len(),
+        m.sweeps.len(),
+        total / 3600.0,
+        longest / 3600.0,
+        m.rate_grain_steps_per_s
+    );
+    println!(
+        "  submit: {}/submit.sh   collect: dustcal sweep collect {}",
+        campaign.display(),
+        campaign.display()
+    );
+}
+
+fn plan_calibration(
+    profile: &str,
+    campaign: &std::path::Path,
+    batch: &BatchArgs,
+) -> anyhow::Result<()> {
+    let p = dustcal::calibrate::Profile::find(profile)?;
+    let sweeps: Vec<(String, PathBuf, Option<String>)> = p
+        .sweeps
+        .iter()
+        .map(|(n, s)| (n.clone(), s.file.clone(), s.profile.clone()))
+        .collect();
+    let m = dustcal::campaign::plan(&sweeps, campaign, &batch.options())?;
+    print_plan(&m, campaign);
+    println!(
+        "  afterwards: copy each CAMPAIGN/<sweep> to OUT/sweeps/<sweep> and run `dustcal calibrate --profile {profile} --out OUT` for the fits, table, SPH and report"
+    );
+    Ok(())
+}
+
+fn run_campaign(sub: SweepSub) -> anyhow::Result<()> {
+    match sub {
+        SweepSub::Plan {
+            sweep,
+            profile,
+            out,
+            batch,
+        } => {
+            let name = dustcal::sweep::SweepFile::read(&sweep)?.sweep.name.clone();
+            let m = dustcal::campaign::plan(&[(name, sweep, profile)], &out, &batch.options())?;
+            print_plan(&m, &out);
+            Ok(())
+        }
+        SweepSub::Task {
+            campaign,
+            task,
+            ckpt,
+        } => {
+            let id = dustcal::campaign::task_id(task)?;
+            match dustcal::campaign::run_task(&campaign, id, ckpt.policy())? {
+                dustcal::campaign::TaskOutcome::Ran => {
+                    println!("task {id}: done");
+                    Ok(())
+                }
+                dustcal::campaign::TaskOutcome::AlreadyDone => {
+                    println!("task {id}: already done, nothing to do");
+                    Ok(())
+                }
+                dustcal::campaign::TaskOutcome::Interrupted => Err(Interrupted(format!(
+                    "task {id}: interrupted, checkpoint written; the next start of the task continues from it"
+                ))
+                .into()),
+            }
+        }
+        SweepSub::Collect { campaign } => {
+            let c = dustcal::campaign::collect(&campaign)?;
+            println!(
+                "{}: {} task(s) done, {} missing, {} failed",
+                campaign.display(),
+                c.done,
+                c.missing.len(),
+                c.failed.len()
+            );
+            for (id, e) in &c.failed {
+                println!(
+                    "  failed task {id}: {e} (log: {}/logs/task-{id}.log)",
+                    campaign.display()
+                );
+            }
+            for t in &c.tables {
+                println!("  table {}", t.display());
+            }
+            if !c.missing.is_empty() || !c.failed.is_empty() {
+                println!("  resubmit the rest: {}/resubmit.sh", campaign.display());
+            }
+            Ok(())
+        }
     }
 }

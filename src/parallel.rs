@@ -3,8 +3,9 @@
 //! Each step has three parallel passes (predictor, pair kernel, gather). Started from a
 //! thread outside a rayon pool, every pass is handed to the pool and the caller blocks
 //! until it is done: three hand-overs and wake-ups per step. Measured on a 2,000-grain
-//! cake (docs/performance.md, session 5): 2.1–2.3·10⁶ grain-steps/s from outside against
-//! 5.4–5.5·10⁶ on a pool worker (1 thread), 4.8–5.6 against 6.2–8.6·10⁶ (2 threads).
+//! cake with the scalar pair kernel (docs/performance.md, "Threads"): 2.1–2.3·10⁶
+//! grain-steps/s from outside against 5.4–5.5·10⁶ on a pool worker (1 thread), 4.8–5.6
+//! against 6.2–8.6·10⁶ (2 threads).
 
 /// Runs `f` on a worker of rayon's global pool (at once when the caller already is a
 /// worker of some pool), so that the parallel passes inside `f` start in place.

@@ -1,5 +1,5 @@
-//! A cache hint for the pair kernel's irregular reads (issue 8; `docs/performance.md`,
-//! session 11).
+//! A cache hint for the pair kernel's irregular reads (`docs/performance.md`, "Grain j
+//! asked for ahead of its pair").
 //!
 //! The kernel reads the position and step rotation of each pair's grain j, an index the
 //! hardware prefetchers cannot guess. Asking for those lines some pairs ahead hides most

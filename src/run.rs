@@ -73,6 +73,48 @@ pub fn build_sample(scene: &Scene, material: &Material, quiet: bool) -> Result<S
     }
 }
 
+/// Progress of a run as plain timestamped lines, once a minute, when stderr is not a
+/// terminal (a batch log; on a terminal the bar shows it).
+struct StepLines {
+    name: String,
+    on: bool,
+    start: std::time::Instant,
+    last: std::time::Instant,
+}
+
+impl StepLines {
+    fn new(name: &str, quiet: bool) -> Self {
+        let now = std::time::Instant::now();
+        Self {
+            name: name.to_string(),
+            on: crate::progress::Mode::auto(quiet) == crate::progress::Mode::Lines,
+            start: now,
+            last: now,
+        }
+    }
+
+    fn tick(&mut self, step: u64, estimate: u64) {
+        if !self.on || self.last.elapsed().as_secs() < 60 {
+            return;
+        }
+        self.last = std::time::Instant::now();
+        let el = self.start.elapsed().as_secs_f64();
+        let frac = step as f64 / estimate.max(1) as f64;
+        let eta = if frac > 0.0 {
+            crate::progress::short_duration(el / frac * (1.0 - frac).max(0.0))
+        } else {
+            "?".into()
+        };
+        eprintln!(
+            "{} {}: step {step} of ≈ {estimate} ({:.0} %), {} elapsed, ETA {eta}",
+            crate::progress::utc_now(),
+            self.name,
+            100.0 * frac.min(1.0),
+            crate::progress::short_duration(el)
+        );
+    }
+}
+
 /// Runs `f` with a spinner on stderr (none when `quiet`).
 fn with_spinner<T>(quiet: bool, f: impl FnOnce(Option<&ProgressBar>) -> T) -> T {
     let pb = (!quiet).then(ProgressBar::new_spinner);
@@ -145,6 +187,8 @@ pub fn base_summary(scene: &Scene, sim: &Simulation, steps: u64, wall: f64) -> S
         },
     );
     s.set("effects", sim.effects.names());
+    s.set("dustcal_version", env!("CARGO_PKG_VERSION"));
+    s.set("build_fingerprint", crate::checkpoint::build_fingerprint());
     s.set("threads", rayon::current_num_threads() as u64);
     s.set("contacts", sim.contacts() as u64);
     s.set("coordination_number", sim.coordination_number());
@@ -408,6 +452,7 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
         Stage::Experiment(Box::new(e))
     };
     let pb = progress_bar(stage.estimate(), &scene.scene.name, opts.quiet);
+    let mut lines = StepLines::new(&scene.scene.name, opts.quiet);
     // One loop steps the build and then the experiment, with the same checkpoints.
     let exp = loop {
         let stepped = match &mut stage {
@@ -477,6 +522,7 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
         {
             pb.set_length(e.state.estimate());
             pb.set_position(e.sim.steps);
+            lines.tick(e.sim.steps, e.state.estimate());
         }
     };
     pb.finish_and_clear();

@@ -86,7 +86,7 @@ pub enum Experiment {
     Shear(crate::experiment::ShearParams),
     /// Compression test for Σ(φ) (model.md §7.4; `docs/experiments.md`).
     Compression(crate::experiment::CompressionParams),
-    /// Throughput benchmark: warm-up, then timed steps (issue 8; `docs/performance.md`).
+    /// Throughput benchmark: warm-up, then timed steps (`docs/performance.md`).
     Bench(crate::experiment::BenchParams),
 }
 

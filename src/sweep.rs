@@ -432,7 +432,7 @@ impl SweepFile {
 /// Whether a run is done: its summary exists and parses, and the resolved scene written
 /// beside it (if any: runs of older builds have none) is the scene the sweep asks for now. A
 /// run whose scene changed (an edited sweep file) is run again.
-fn done(dir: &Path, scene: &Scene) -> bool {
+pub fn run_is_done(dir: &Path, scene: &Scene) -> bool {
     let finished = std::fs::read(dir.join("summary.json"))
         .ok()
         .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
@@ -517,7 +517,7 @@ pub fn run_sweeps(
     let mut skipped = vec![0usize; jobs.len()];
     for (k, (j, runs)) in jobs.iter().zip(&all_runs).enumerate() {
         for r in runs {
-            if done(&j.out.join(&r.dir), &r.scene) {
+            if run_is_done(&j.out.join(&r.dir), &r.scene) {
                 skipped[k] += 1;
             } else {
                 todo.push((k, r));
@@ -709,6 +709,17 @@ fn num(s: &Value, k: &str) -> f64 {
 type Key = (usize, String, String);
 /// (method index, method, variant, φ grid value as bits).
 type GridKey = (usize, String, String, u64);
+
+/// Writes the tables of `file`'s `runs` in `out` from the summaries on disk: what a local
+/// sweep writes after its runs, and a campaign's collect (the same bytes from the same
+/// summaries).
+pub fn write_sweep_tables(
+    file: &SweepFile,
+    runs: &[RunSpec],
+    out: &Path,
+) -> Result<Vec<PathBuf>, RunError> {
+    write_tables(file, runs, out)
+}
 
 /// Writes the tables from the summaries on disk (so a resumed sweep gives the same bytes).
 fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<PathBuf>, RunError> {

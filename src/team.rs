@@ -1,4 +1,4 @@
-//! One long-lived team of threads per engine step (issue 8; docs/performance.md, session 7).
+//! One long-lived team of threads per engine step (docs/performance.md, "Threads").
 //!
 //! A step's three per-grain and per-pair passes, run as three rayon regions, cost a
 //! region start and a work-stealing hand-out each. The team runs them in one

@@ -1,4 +1,4 @@
-//! Bad input tried as a new user would (issue 7, part 2): every case runs the built
+//! Bad input tried as a new user would: every case runs the built
 //! `dustcal` binary and must exit non-zero with one clear message on stderr that names
 //! the key or file (checked by the listed fragments), no panic, and nothing written
 //! into the output directory.

@@ -1,4 +1,4 @@
-//! The `bench` experiment (issue 8) on a small cake, and the Verlet skin as a pure speed
+//! The `bench` experiment on a small cake, and the Verlet skin as a pure speed
 //! knob: the skin changes which pairs are candidates, never the results.
 
 use std::path::{Path, PathBuf};

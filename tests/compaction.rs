@@ -330,9 +330,9 @@ fn stabilised_samples_expand_less_at_the_paper_speed() {
 }
 
 /// The same claim on a small cake (192 grains, 20 cm/s; CI-sized, ~10 s). Measured: wall
-/// pressure 3.3·10⁵ Pa, raw ΔV/V ≈ 5.7 and φ in the fixed cuboid 0.50 → 0.28; stabilised
-/// in one round, ΔV/V ≈ 1e-4. The raw break-up is chaotic: with the forces summed in
-/// another order (session 8, round-off only) it gave ΔV/V ≈ 4.1 and φ 0.50 → 0.41.
+/// pressure 3.3·10⁵ Pa, raw ΔV/V ≈ 4.1 and φ in the fixed cuboid 0.50 → 0.41; stabilised
+/// in one round, ΔV/V ≈ 1e-4. The raw break-up is chaotic: with the pair forces summed in
+/// another order (round-off only) it gave ΔV/V ≈ 5.7 and φ 0.50 → 0.28.
 #[test]
 fn compact_samples_disrupt_unless_stabilised() {
     let (raw, stab, r) = expansion_case(12.0, 20.0);

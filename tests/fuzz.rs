@@ -1,4 +1,4 @@
-//! Bounded fuzzing (issue 7, part 2) with proptest: random mutations of valid inputs
+//! Bounded fuzzing with proptest: random mutations of valid inputs
 //! must give an error or a value, never a panic. Drives the grain scene parser (plus the
 //! cheap validation behind it), the SPH scene parser and the sample-file reader.
 //! Each property runs a few hundred cases (well under 30 s in release).

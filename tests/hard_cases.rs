@@ -1,4 +1,4 @@
-//! Hard cases of the grain engine (issue 7, part 1): each asserts a physical invariant,
+//! Hard cases of the grain engine: each asserts a physical invariant,
 //! not just "no panic". The heavy variants are `#[ignore]`d and named `hard_…`:
 //!
 //! ```text

@@ -1,4 +1,4 @@
-//! Two-body checks of the grain engine against closed forms (issue 2).
+//! Two-body checks of the grain engine against closed forms.
 
 use dustcal::effects::{Damping, Effects, Spring};
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation};

@@ -347,6 +347,48 @@ fn warnings(c: &Calibration, s: &mut String) -> Result<(), ReportError> {
     Ok(())
 }
 
+/// What this profile's numbers are worth: its placement against the best reference among
+/// the committed reports, and the accuracy study beside it (`../accuracy`), if any.
+fn accuracy_section(c: &Calibration, s: &mut String) {
+    let parent = c.dir.parent().unwrap_or(Path::new("."));
+    let place = crate::accuracy::placements(parent);
+    if let Some(me) = place.iter().find(|p| p.profile == c.manifest.profile)
+        && me.profile != me.reference
+    {
+        let pct = |v: f64| {
+            if v.is_finite() {
+                format!("{:.0} %", 100.0 * v)
+            } else {
+                "–".into()
+            }
+        };
+        let _ = writeln!(
+            s,
+            "Against `{}` (the most expensive calibration committed beside this one), this profile's fitted \
+             laws at φ = {} differ by T {}, S {}, Σ {}, for {:.1} CPU-minutes.\n",
+            me.reference,
+            crate::accuracy::PLACE_PHI,
+            pct(me.err[0]),
+            pct(me.err[1]),
+            pct(me.err[2]),
+            me.cpu_min
+        );
+    }
+    let study = parent.join("accuracy").join("REPORT.md");
+    if study.exists() {
+        let _ = writeln!(
+            s,
+            "The knobs' error against cost, their scatter and the recommendation are in the accuracy study \
+             [`../accuracy/REPORT.md`](../accuracy/REPORT.md) (`docs/accuracy.md`).\n"
+        );
+    } else {
+        s.push_str(
+            "No accuracy study lies beside this report: `dustcal study accuracy --profile smoke --out \
+             reports/accuracy` measures what each knob's setting costs and is worth (`docs/accuracy.md`).\n\n",
+        );
+    }
+}
+
 /// Finished runs of a sweep directory and the sum of their `wall_seconds` [s].
 fn run_costs(sweep_dir: &Path) -> (usize, f64) {
     let mut n = 0;
@@ -441,6 +483,8 @@ pub fn write(dir: &Path) -> Result<ReportSummary, ReportError> {
     material_table(&c, &mut s);
     s.push_str("## SPH comparison of the shear models\n\n");
     sph_table(&c, &mut s)?;
+    s.push_str("## Accuracy and cost\n\n");
+    accuracy_section(&c, &mut s);
     s.push_str("## Figures\n\n");
     let fig_dir = dir.join("figures");
     let mut sum = ReportSummary::default();

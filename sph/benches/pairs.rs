@@ -1,5 +1,5 @@
 //! SPH pair throughput on a 3D porous cube of 37³ = 50,653 particles, against the memory
-//! bandwidth of this machine (issue 8 part 3; results in docs/performance.md, "SPH throughput").
+//! bandwidth of this machine (results in docs/performance.md, "SPH throughput").
 //!
 //! Run: `cargo bench -p dustcal-sph --bench pairs` (a filter such as `-- rhs` runs one group).
 //!

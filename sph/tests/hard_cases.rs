@@ -1,4 +1,4 @@
-//! Hard cases of the porous SPH solver (issue 7, part 1; continuum.md §4): Σ at φ → φ₁ and
+//! Hard cases of the porous SPH solver (continuum.md §4): Σ at φ → φ₁ and
 //! φ → φ₂, tension with and without artificial stress, Courant numbers pushed to
 //! instability, and the compaction freeze. Each asserts an invariant. Heavy variants are
 //! `#[ignore]`d and named `hard_…`:

@@ -57,7 +57,7 @@ pub fn rotation_vector(omega: &Vector3<f64>, omega_dot: &Vector3<f64>, dt: f64) 
 /// ([`GrainRotation::matrix`]), the same function of the same numbers and so the same
 /// bits as storing it. Positions are read from the grains' position array: the record
 /// once held position, θ and the matrix in 128 B, which at 200,000 grains no longer fit
-/// the caches (issue 8, `docs/performance.md`).
+/// the caches (`docs/performance.md`, "Layout").
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
 pub struct GrainRotation {

@@ -1,4 +1,4 @@
-//! Throughput benchmark as a scene (issue 8): `warmup_steps` untimed steps, then `steps`
+//! Throughput benchmark as a scene: `warmup_steps` untimed steps, then `steps`
 //! timed ones on the scene's sample. The summary holds the speed of the timed steps alone
 //! (grain-steps/s, contact-steps/s, ms per step), the Verlet-list work (rebuilds,
 //! candidates per contact) and the memory of the process (peak RSS, Linux only): the

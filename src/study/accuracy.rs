@@ -142,6 +142,45 @@ pub fn run(opts: &StudyOptions) -> anyhow::Result<Finish> {
     })
 }
 
+/// The plan of a study as text: per knob and base the cells and the distinct runs they
+/// need, and how many of the study's runs are already finished in `opts.out`.
+pub fn plan_text(opts: &StudyOptions) -> anyhow::Result<String> {
+    let f = StudyFile::find(&opts.study)?;
+    let (cells, runs) = f.plan()?;
+    let done = runs
+        .keys()
+        .filter(|d| opts.out.join("runs").join(d).join("summary.json").exists())
+        .count();
+    let mut s = format!(
+        "study {}: {} cells, {} distinct runs ({} finished in {})\n",
+        f.study.name,
+        cells.len(),
+        runs.len(),
+        done,
+        opts.out.display()
+    );
+    for k in &f.knobs {
+        for b in &k.bases {
+            let mine: Vec<&super::Cell> = cells
+                .iter()
+                .filter(|c| c.knob == k.name && &c.base == b)
+                .collect();
+            let mut dirs: Vec<&PathBuf> = mine.iter().map(|c| &c.dir).collect();
+            dirs.sort();
+            dirs.dedup();
+            s += &format!(
+                "  {:<24} {:<12} {} rungs, {} cells, {} runs\n",
+                k.name,
+                b,
+                k.rungs.len(),
+                mine.len(),
+                dirs.len()
+            );
+        }
+    }
+    Ok(s)
+}
+
 /// Reads every cell's summary and writes `cells.csv`, `accuracy.csv` and `seeds.csv`.
 pub fn reduce(f: &StudyFile, cells: &[super::Cell], out: &Path) -> anyhow::Result<()> {
     let mut rungs: BTreeMap<(String, String, String), Rung> = BTreeMap::new();
