@@ -50,48 +50,41 @@ fn grain_chunk(grains: usize) -> usize {
     crate::contacts::grains_per_chunk(grains)
 }
 
-/// The shortest contact period that bounds Δt: the sliding period P_slide, or the normal
-/// period T_n when the sliding spring is made soft (model.md §5.2 assumes sliding is the
-/// fastest mode, which holds for the paper's m_s = 2.5).
+/// The shortest contact spring period, which bounds Δt (docs/model.md §5.2 takes the
+/// sliding period, the fastest mode at the paper's modifiers; a soft sliding spring or an
+/// extreme rolling or twisting modifier makes another mode the fastest:
+/// [`Material::spring_periods`]).
 pub fn stability_period(material: &Material) -> f64 {
-    material.sliding_period.min(material.normal_period)
+    material.shortest_spring_period().1
 }
 
 /// Time step from a fraction of the sliding period, validated against 0.05 of the
-/// shortest contact period.
+/// shortest spring period.
 pub fn time_step(material: &Material, fraction: f64) -> Result<f64, InputError> {
-    if fraction.is_finite()
-        && fraction > 0.0
-        && fraction * material.sliding_period
-            > MAX_DT_FRACTION * stability_period(material) * (1.0 + 1e-12)
-        && material.normal_period < material.sliding_period
-    {
-        return Err(InputError::invalid(
-            "integrator.dt_fraction",
-            format!(
-                "Δt = {fraction} P_slide = {:.3e} s exceeds 0.05 of the normal period T_n = {:.3e} s, which is shorter than P_slide for this material: use dt_fraction ≤ {:.4}",
-                fraction * material.sliding_period,
-                material.normal_period,
-                MAX_DT_FRACTION * material.normal_period / material.sliding_period
-            ),
-        ));
-    }
     if !(fraction.is_finite() && fraction > 0.0) {
         return Err(InputError::invalid(
             "integrator.dt_fraction",
             "must be a positive fraction of the sliding period (default 1/40 = 0.025)",
         ));
     }
-    if fraction > MAX_DT_FRACTION {
-        return Err(InputError::invalid(
-            "integrator.dt_fraction",
+    let (name, shortest) = material.shortest_spring_period();
+    let dt = fraction * material.sliding_period;
+    if dt > MAX_DT_FRACTION * shortest * (1.0 + 1e-12) {
+        let msg = if shortest < material.sliding_period {
+            format!(
+                "Δt = {fraction} P_slide = {dt:.3e} s exceeds 0.05 of the shortest spring period, {name} = {shortest:.3e} s, which is shorter than P_slide = {:.3e} s for this material: use dt_fraction ≤ {:.4}",
+                material.sliding_period,
+                MAX_DT_FRACTION * shortest / material.sliding_period
+            )
+        } else {
             format!(
                 "{fraction} exceeds the stability limit {MAX_DT_FRACTION} of the sliding period P_slide = {:.3e} s (docs/model.md §5.2): use at most 0.05, default 0.025",
                 material.sliding_period
-            ),
-        ));
+            )
+        };
+        return Err(InputError::invalid("integrator.dt_fraction", msg));
     }
-    Ok(fraction * material.sliding_period)
+    Ok(dt)
 }
 
 /// Sums fixed chunks in parallel, then the partial sums in order: deterministic for any
@@ -736,17 +729,24 @@ impl Simulation {
                 InputError::invalid("integrator.dt", "must be a positive time step in s").into(),
             );
         }
-        if dt > MAX_DT_FRACTION * stability_period(&material) * (1.0 + 1e-12) {
+        let (name, shortest) = material.shortest_spring_period();
+        if dt > MAX_DT_FRACTION * shortest * (1.0 + 1e-12) {
             return Err(InputError::invalid(
                 "integrator.dt",
                 format!(
-                    "Δt = {dt:e} s exceeds 0.05 of the shortest contact period min(P_slide, T_n) = {:e} s (docs/model.md §5.2)",
-                    stability_period(&material)
+                    "Δt = {dt:e} s exceeds 0.05 of the shortest spring period, {name} = {shortest:e} s (docs/model.md §5.2)"
                 ),
             )
             .into());
         }
         let n = sample.len();
+        if n == 0 {
+            return Err(InputError::invalid(
+                "sample",
+                "holds no grains: nothing to simulate (a generator whose box holds no grain, or an empty file); give a larger size_um",
+            )
+            .into());
+        }
         let check = |name: &str, v: &[V3], allow_empty: bool| -> Result<(), InputError> {
             if !(v.len() == n || allow_empty && v.is_empty()) {
                 return Err(InputError::invalid(

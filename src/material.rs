@@ -412,6 +412,56 @@ impl Material {
         4.0 / 3.0 * PI * self.radius.powi(3)
     }
 
+    /// The oscillation periods [s] of the contact springs that bound the time step, each
+    /// the period of the spring acting on one grain against a fixed partner (the convention
+    /// of P_slide):
+    /// - pair sliding P_slide = 2π√(m/k_s) and normal T_n = 2π√(5m/(6E*a₀));
+    /// - pair rolling 2π√(I/(k_r R²)) (U_r = ½k_r R²|n₁+n₂|², R = r/2) and twisting
+    ///   2π√(I/k_t);
+    /// - wall rolling 2π√(I/(k_r,w r²)) and twisting 2π√(I/k_t,w).
+    ///
+    /// The wall's sliding and normal springs are left out: with R_w = 2R their periods are
+    /// always 2^(-1/3) of the pair's (a₀,w = 2^(2/3) a₀), a fixed factor inside the margin
+    /// of the 0.05 P_slide limit, which was set with walls present (docs/model.md §5.2).
+    /// Rolling and twisting are listed because their modifiers move them freely: at the
+    /// paper's m_r = 8 rolling is about 20× slower than sliding, but a large enough m_r or
+    /// m_t makes it the fastest mode. A spring of zero stiffness has an infinite period.
+    pub fn spring_periods(&self) -> [(&'static str, f64); 6] {
+        let period = |inertia: f64, stiffness: f64| {
+            if stiffness > 0.0 {
+                2.0 * PI * (inertia / stiffness).sqrt()
+            } else {
+                f64::INFINITY
+            }
+        };
+        let i = self.moment_of_inertia;
+        let r_pair = self.pair.reduced_radius;
+        [
+            ("P_slide (pair sliding)", self.sliding_period),
+            ("T_n (pair normal)", self.normal_period),
+            (
+                "P_roll (pair rolling)",
+                period(i, self.k_roll * r_pair * r_pair),
+            ),
+            ("P_twist (pair twisting)", period(i, self.k_twist)),
+            (
+                "P_roll,w (wall rolling)",
+                period(i, self.k_roll_wall * self.radius * self.radius),
+            ),
+            ("P_twist,w (wall twisting)", period(i, self.k_twist_wall)),
+        ]
+    }
+
+    /// The shortest of [`Self::spring_periods`]: its name and value [s].
+    pub fn shortest_spring_period(&self) -> (&'static str, f64) {
+        self.spring_periods()
+            .into_iter()
+            .fold(
+                ("none", f64::INFINITY),
+                |a, b| if b.1 < a.1 { b } else { a },
+            )
+    }
+
     /// Energy unit F_c δ_c of the pair contact [erg].
     pub fn energy_unit(&self) -> f64 {
         self.pair.energy_unit()

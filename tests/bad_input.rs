@@ -305,6 +305,22 @@ fn grain_cases() -> Vec<Case> {
             SCENE.replace("[experiment]\nkind = \"generate\"\n", ""),
             &["missing field `experiment`"],
         ),
+        run_scene(
+            "rbd deposit of more grains than the limit",
+            scene_with(
+                "method = \"lattice\"\nsize_um = [3.0, 3.0, 3.0]",
+                "method = \"rbd\"\nfootprint_x_um = 10.0\nfootprint_z_um = 1e290\nheight_um = 5.0",
+            ),
+            &["sample.height_um", "grains", "smaller footprint"],
+        ),
+        run_scene(
+            "rbd footprint not a number",
+            scene_with(
+                "method = \"lattice\"\nsize_um = [3.0, 3.0, 3.0]",
+                "method = \"rbd\"\nfootprint_x_um = nan\nfootprint_z_um = 10.0\nheight_um = 5.0",
+            ),
+            &["sample.footprint_x_um"],
+        ),
         run_scene("empty scene file", "", &["scene.toml", "missing field"]),
         run_scene(
             "binary garbage",
@@ -343,6 +359,11 @@ fn sample_cases() -> Vec<Case> {
     let m = Material::silicate();
     overlapping.positions[1] = overlapping.positions[0] + Vector3::new(0.5 * m.radius, 0.0, 0.0);
     let overlapping = sample_file::encode(&overlapping);
+    let no_grains = sample_file::encode(&Sample::at_rest(
+        m.params.clone(),
+        Vec::new(),
+        Provenance::default(),
+    ));
     let mut flipped = good.clone();
     let n = flipped.len();
     flipped[n - 20] ^= 0x04;
@@ -376,6 +397,11 @@ fn sample_cases() -> Vec<Case> {
             "original-code file given to load",
             b"DATA_FILE_VERSION_1_10\0\0\0\0\0\0\0\0".to_vec(),
             &["sample.dcs", "import"],
+        ),
+        load_case(
+            "sample of zero grains",
+            no_grains,
+            &["sample.dcs", "no grains"],
         ),
         load_case(
             "empty sample file",

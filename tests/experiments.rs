@@ -203,8 +203,8 @@ phi_grid = [0.2, 0.3]
     assert!(b > a && b > 0.0, "Σ(0.2) = {a}, Σ(0.3) = {b}");
 }
 
-/// The shipped quick scenes against the paper's fits, within the factor 1.5 the issue asks
-/// for (≈ 9 minutes in release on 2 cores):
+/// The shipped quick scenes against the paper's fits, within a factor 1.5
+/// (≈ 9 minutes in release on 2 cores):
 /// `cargo test --release -p dustcal --test experiments -- --ignored`.
 #[test]
 #[ignore]

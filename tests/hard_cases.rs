@@ -688,38 +688,83 @@ fn coincident_grains_stop_with_unstable_not_nan() {
 }
 
 /// With a sliding modifier of 10⁻⁴, P_slide is 100× longer while the normal JKR mode is
-/// unchanged: Δt = 0.05 P_slide is then far above the normal-mode stability limit. The
-/// engine must either reject Δt or stop with `RunError::Unstable`, never return Ok with
-/// a non-finite state, and never let the energy grow without bound silently.
+/// unchanged: Δt = 0.05 P_slide would be 5 T_n, far above the normal mode's stability
+/// limit. Both the dt_fraction path and an explicit Δt are refused, naming T_n.
 #[test]
-
 fn time_step_limit_covers_the_normal_mode_of_soft_sliding_materials() {
     let params = MaterialParams {
         sliding_modifier: 1e-4,
         ..MaterialParams::default()
     };
     let m = Material::new(params).unwrap();
+    let (name, shortest) = m.shortest_spring_period();
+    assert!(name.starts_with("T_n"), "{name}");
+    assert_eq!(shortest, m.normal_period);
+    let e = time_step(&m, 0.025).expect_err("Δt = 0.025 P_slide accepted");
+    assert!(e.to_string().contains("integrator.dt_fraction"), "{e}");
+    assert!(e.to_string().contains("T_n"), "{e}");
     let s = tetrahedron(&m, 1.0, 1e4, 2);
-    let dt = 0.05 * m.sliding_period;
-    let Ok(mut sim) = Simulation::new(m.clone(), elastic_undamped(), dt, &s) else {
-        return; // rejected at set-up: fine
-    };
-    let e0 = sim.ledger.total();
-    let scale = sim.ledger.kinetic + sim.ledger.rotational;
-    for k in 0..20_000 {
-        match sim.step() {
-            Ok(()) => {
-                assert!(all_finite(&sim), "step {k}: Ok with a non-finite state");
-                let err = (sim.ledger.total() - e0).abs() / scale;
-                assert!(
-                    err < 10.0,
-                    "step {k}: energy error {err:e} × E_kin(0) and no error raised (Δt/T_normal = {:.2})",
-                    dt / m.normal_period
-                );
-            }
-            Err(RunError::Unstable { .. }) => return,
-            Err(e) => panic!("{e}"),
+    match Simulation::new(m.clone(), elastic_undamped(), 0.05 * m.sliding_period, &s) {
+        Err(RunError::Input(e)) => assert!(e.to_string().contains("T_n"), "{e}"),
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("Δt = 0.05 P_slide = 5 T_n accepted"),
+    }
+}
+
+/// An extreme rolling (m_r = 8·10⁴) or twisting (m_t = 10⁵) modifier makes a rotational
+/// spring the fastest mode: P_roll,w or P_twist,w drops to about a tenth of P_slide, so the
+/// default Δt = 0.025 P_slide is a quarter of that period. The limit names the mode and
+/// refuses; at the fraction it proposes a spinning elastic tetrahedron conserves energy.
+#[test]
+fn time_step_limit_covers_stiff_rolling_and_twisting_springs() {
+    let cases = [
+        (
+            "rolling",
+            MaterialParams {
+                rolling_modifier: 8e4,
+                ..MaterialParams::default()
+            },
+        ),
+        (
+            "twisting",
+            MaterialParams {
+                twisting_modifier: 1e5,
+                ..MaterialParams::default()
+            },
+        ),
+    ];
+    for (mode, params) in cases {
+        let m = Material::new(params).unwrap();
+        let (name, shortest) = m.shortest_spring_period();
+        assert!(name.contains(mode), "{mode}: shortest is {name}");
+        assert!(
+            shortest < 0.2 * m.sliding_period,
+            "{mode}: {name} = {shortest:e}"
+        );
+        let e = time_step(&m, 0.025).expect_err("default Δt accepted");
+        assert!(e.to_string().contains(name), "{mode}: {e}");
+        let s = tetrahedron(&m, 1.0, 2e4, 5);
+        match Simulation::new(m.clone(), elastic_undamped(), 0.025 * m.sliding_period, &s) {
+            Err(RunError::Input(e)) => assert!(e.to_string().contains(name), "{e}"),
+            Err(e) => panic!("{mode}: wrong error {e}"),
+            Ok(_) => panic!("{mode}: Δt = 0.025 P_slide accepted"),
         }
+        // Half the limit, the ratio the default keeps to P_slide.
+        let fraction = 0.5 * MAX_DT_FRACTION * shortest / m.sliding_period;
+        let dt = time_step(&m, fraction).unwrap();
+        let mut sim = Simulation::new(m.clone(), elastic_undamped(), dt, &s).unwrap();
+        let e0 = sim.ledger.total();
+        let scale = sim.ledger.kinetic + sim.ledger.rotational;
+        let mut worst: f64 = 0.0;
+        for _ in 0..20_000 {
+            sim.step().unwrap();
+            worst = worst.max((sim.ledger.total() - e0).abs() / scale);
+        }
+        report!("{mode}: {name} = {shortest:e} s, Δt = {dt:e} s, energy error {worst:e}");
+        assert!(all_finite(&sim), "{mode}");
+        assert_eq!(sim.contacts(), 6, "{mode}: a bond broke");
+        // Measured 1.8e-3 (rolling) and 2.3e-3 (twisting) of the excitation: bound 4×.
+        assert!(worst < 1e-2, "{mode}: energy error {worst:e} × E_kin(0)");
     }
 }
 
@@ -930,9 +975,74 @@ fn a_wall_overtaking_a_grain_pushes_it_or_reports_it() {
     }
     // A wall that jumps more than the grain in one step (3.3 r per step) must be caught.
     assert!(matches!(overtake(1e6, 0.0, 10), Overtake::Detected { .. }));
-    for v in [1e4, 1e6, 1e7] {
+    for v in [1e6, 1e7] {
         let o = overtake(0.0, v, 400);
         report!("grain at {v:e} cm/s into a resting wall: {o:?}");
+        assert!(matches!(o, Overtake::Detected { .. }), "{v:e} cm/s: {o:?}");
+    }
+}
+
+/// A grain at speed v into a resting wall and a wall at speed v into a resting grain are
+/// the same collision seen from two frames (Galilean invariance): the grain leaves the
+/// resting wall at e·v and the moving wall at (1 + e)·v, with the same restitution e.
+/// The rebound is inelastic (0 < e < 1) and the kinetic energy lost is, to the ledger's
+/// first-order accuracy for impacts, what it books as dissipated once the contact broke.
+#[test]
+fn restitution_against_a_resting_wall_is_frame_independent_and_booked() {
+    let m = Material::silicate();
+    let r = m.radius;
+    // (speed, e measured, ledger gap measured as a share of ½mv²)
+    for (v, e_measured, gap) in [
+        (1e2, 0.4277, 3.21e-3),
+        (1e3, 0.4341, 1.88e-2),
+        (1e4, 0.2959, 3.59e-2),
+    ] {
+        let steps = ((4.0 * r / (v * default_dt(&m))) as usize).clamp(400, 20_000);
+        let Overtake::Pushed {
+            grain_speed: pushed,
+            ..
+        } = overtake(v, 0.0, steps)
+        else {
+            panic!("wall at {v:e} cm/s: detected")
+        };
+        // The grain into a resting wall, with the ledger read at the end.
+        let mut s = Sample::at_rest(m.params.clone(), vec![V3::zeros()], Provenance::default());
+        s.velocities[0] = V3::new(0.0, -v, 0.0);
+        let mut sim = Simulation::new(m.clone(), ledger_effects(), default_dt(&m), &s).unwrap();
+        sim.set_walls(vec![
+            Wall::new("floor", V3::new(0.0, -1.05 * r, 0.0), V3::y()).unwrap(),
+        ])
+        .unwrap();
+        for _ in 0..steps {
+            sim.step().unwrap();
+        }
+        assert_eq!(sim.wall_contacts(), 0, "{v:e} cm/s: still in contact");
+        let e_rest = sim.vel[0].y / v;
+        let e_moving = pushed / v - 1.0;
+        report!("{v:e} cm/s: e = {e_rest} (resting wall), {e_moving} (moving wall)");
+        assert!(
+            (e_rest - e_moving).abs() < 1e-9,
+            "{v:e} cm/s: e = {e_rest} against a resting wall, {e_moving} against a moving one"
+        );
+        assert!(e_rest > 0.0 && e_rest < 1.0, "{v:e} cm/s: e = {e_rest}");
+        // Measured to four digits; a change of the wall contact model moves it.
+        assert!(
+            (e_rest - e_measured).abs() < 2e-3,
+            "{v:e} cm/s: e = {e_rest}, was {e_measured}"
+        );
+        let l = &sim.ledger;
+        let lost = 0.5 * m.mass * v * v - l.kinetic - l.rotational;
+        let booked = l.dissipated();
+        let share = (lost - booked) / (0.5 * m.mass * v * v);
+        report!("{v:e} cm/s: kinetic energy lost − dissipation booked = {share:.2e} of ½mv²");
+        // The ledger books the impact's damping and the JKR jump at contact creation to
+        // first order in Δt over a collision of a few tens of steps: it misses 0.3 % of
+        // ½mv² at 1 m/s and 3.6 % at 100 m/s (the same order as the shot into a cake
+        // above). Bound: twice the measured gap.
+        assert!(
+            share.abs() < 2.0 * gap,
+            "{v:e} cm/s: kinetic energy lost {lost:e} erg, dissipation booked {booked:e} erg ({share:.2e} of ½mv², measured {gap:e})"
+        );
     }
 }
 
@@ -954,4 +1064,40 @@ fn a_grain_placed_behind_a_wall_is_rejected() {
         }
         other => panic!("grain behind the wall accepted: {other:?}"),
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Degenerate samples.
+
+/// Zero grains are refused with a message naming the sample; one grain is a free body:
+/// it moves at constant velocity and spin with no contact made.
+#[test]
+fn zero_grains_are_refused_and_one_grain_flies_free() {
+    let m = Material::silicate();
+    let dt = default_dt(&m);
+    let empty = Sample::at_rest(m.params.clone(), Vec::new(), Provenance::default());
+    match Simulation::new(m.clone(), Effects::default(), dt, &empty) {
+        Err(RunError::Input(e)) => assert!(e.to_string().contains("no grains"), "{e}"),
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("a sample of zero grains was accepted"),
+    }
+    let mut one = Sample::at_rest(m.params.clone(), vec![V3::zeros()], Provenance::default());
+    let v = V3::new(3.0, -1.0, 2.0); // cm/s
+    let w = V3::new(1e4, 0.0, -2e4); // rad/s
+    one.velocities = vec![v];
+    one.angular_velocities = vec![w];
+    let mut sim = Simulation::new(m.clone(), Effects::default(), dt, &one).unwrap();
+    let steps = 1000;
+    for _ in 0..steps {
+        sim.step().unwrap();
+    }
+    let want = v * (steps as f64 * dt);
+    assert!(
+        (sim.pos[0] - want).norm() <= 1e-12 * want.norm(),
+        "{:?}",
+        sim.pos[0]
+    );
+    assert_eq!(sim.vel[0], v);
+    assert_eq!(sim.omega[0], w);
+    assert_eq!(sim.contacts(), 0);
 }

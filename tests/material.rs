@@ -128,3 +128,20 @@ fn impossible_materials_are_rejected_naming_the_field() {
         assert!(err.starts_with(field), "{err}");
     }
 }
+
+/// The spring periods that bound Δt, each 2π√(inertia/stiffness) of one grain against a
+/// fixed partner, from the table's I, k_r, k_t, k_t,w (hand arithmetic: R = 0.3 µm, r = 0.6 µm):
+/// rolling torque k_r R² per radian for a pair, k_r,w r² against a wall.
+#[test]
+fn spring_periods_of_the_silicate() {
+    let m = Material::silicate();
+    let p: std::collections::BTreeMap<&str, f64> = m.spring_periods().into_iter().collect();
+    close("P_slide", p["P_slide (pair sliding)"], 7.83e-9);
+    close("T_n", p["T_n (pair normal)"], 1.52e-8);
+    close("P_roll", p["P_roll (pair rolling)"], 1.585e-7);
+    close("P_twist", p["P_twist (pair twisting)"], 3.479e-7);
+    close("P_roll,w", p["P_roll,w (wall rolling)"], 7.924e-8);
+    close("P_twist,w", p["P_twist,w (wall twisting)"], 2.353e-7);
+    // At the paper's modifiers sliding is the fastest mode, so Δt = 0.025 P_slide holds.
+    assert_eq!(m.shortest_spring_period().0, "P_slide (pair sliding)");
+}

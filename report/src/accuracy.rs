@@ -351,13 +351,7 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
         acc.f64s("trajectory_scatter_rel")?,
     );
     for i in 0..kn.len() {
-        let pct = |v: f64| {
-            if v.is_finite() {
-                format!("{:.1} %", 100.0 * v)
-            } else {
-                "–".into()
-            }
-        };
+        let pct = |v: f64| crate::markdown::percent(v, 1);
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {:.2} | {} | {} | {} |",
@@ -383,13 +377,7 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
             place[0].reference
         ));
         for q in &place {
-            let pct = |v: f64| {
-                if v.is_finite() {
-                    format!("{:.0} %", 100.0 * v)
-                } else {
-                    "–".into()
-                }
-            };
+            let pct = |v: f64| crate::markdown::percent(v, 0);
             let _ = writeln!(
                 s,
                 "| {} | {:.1} | {} | {} | {} |",

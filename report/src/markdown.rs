@@ -43,6 +43,15 @@ pub fn sig4(v: f64) -> String {
     }
 }
 
+/// A fraction as a percentage with `digits` decimals ("–" when not finite).
+pub fn percent(v: f64, digits: usize) -> String {
+    if v.is_finite() {
+        format!("{:.digits$} %", 100.0 * v)
+    } else {
+        "–".into()
+    }
+}
+
 /// A number with its 1σ error to two significant digits of the error.
 pub fn pm(v: f64, e: f64) -> String {
     if !(v.is_finite() && e.is_finite() && e > 0.0) {
@@ -355,13 +364,7 @@ fn accuracy_section(c: &Calibration, s: &mut String) {
     if let Some(me) = place.iter().find(|p| p.profile == c.manifest.profile)
         && me.profile != me.reference
     {
-        let pct = |v: f64| {
-            if v.is_finite() {
-                format!("{:.0} %", 100.0 * v)
-            } else {
-                "–".into()
-            }
-        };
+        let pct = |v: f64| percent(v, 0);
         let _ = writeln!(
             s,
             "Against `{}` (the most expensive calibration committed beside this one), this profile's fitted \

@@ -109,6 +109,8 @@ pub struct Checkpointer {
     pub last_bytes: u64,
     /// Wall time spent writing checkpoints [s].
     pub save_seconds: f64,
+    /// Plain progress lines on stderr (a batch log): the run's name and the last line's time.
+    progress: Option<(String, Instant)>,
 }
 
 fn never() -> bool {
@@ -136,6 +138,32 @@ impl Checkpointer {
             saves: 0,
             last_bytes: 0,
             save_seconds: 0.0,
+            progress: None,
+        }
+    }
+
+    /// Prints a timestamped progress line once a minute when stderr is not a terminal (a
+    /// batch log; a terminal user sees the summary at the end).
+    pub fn with_progress_lines(mut self, label: &str) -> Self {
+        use std::io::IsTerminal;
+        if !std::io::stderr().is_terminal() {
+            self.progress = Some((label.to_string(), Instant::now()));
+        }
+        self
+    }
+
+    /// The progress line, if one is due (called at the top of each step).
+    pub(crate) fn heartbeat(&mut self, step: u64, time_s: f64) {
+        let started = self.started;
+        if let Some((label, last)) = &mut self.progress
+            && last.elapsed().as_secs() >= 60
+        {
+            *last = Instant::now();
+            eprintln!(
+                "{} {label}: step {step}, t = {time_s:.4e} s simulated, {:.0} s elapsed",
+                humantime::format_rfc3339_seconds(std::time::SystemTime::now()),
+                started.elapsed().as_secs_f64()
+            );
         }
     }
 

@@ -207,7 +207,8 @@ pub fn run_scene_with(args: SphArgs, interrupted: fn() -> bool) -> anyhow::Resul
         policy,
         checkpoint::scene_identity(&sc)?,
         interrupted,
-    );
+    )
+    .with_progress_lines(&sc.name);
     let path = args.out.join(checkpoint::FILE_NAME);
     match (args.ckpt.resume, args.ckpt.fresh, path.exists()) {
         (false, false, true) => bail!(

@@ -59,6 +59,14 @@ pub enum SphError {
         /// Step number.
         step: u64,
     },
+    /// A Courant number above 1: the CFL step would exceed the signal crossing time of h.
+    #[error(
+        "numerics.cfl = {cfl} is above the Courant limit 1 (the step would outrun the sound signal across h): use 0.3"
+    )]
+    CourantAboveLimit {
+        /// The Courant number given.
+        cfl: f64,
+    },
     /// A periodic box is shorter than two neighbour-search radii (or shrank below that).
     #[error(
         "periodic axis {axis} has length {len:e} m at step {step}, below two search radii ({need:e} m): minimum image is ambiguous; widen the periodic box, lower numerics.dx_m, or stop the box deformation earlier"

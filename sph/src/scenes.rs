@@ -230,6 +230,7 @@ fn checkpoint_if_due<const D: usize, T: Serialize>(
     sim: &Sim<D>,
     loop_state: impl FnOnce() -> T,
 ) -> Result<(), SphError> {
+    ck.heartbeat(sim.steps, sim.t);
     if let Some(stop) = ck.due(sim.steps) {
         ck.save(&loop_state(), sim.steps, sim.t, stop)?;
     }
@@ -861,6 +862,7 @@ fn impact<const D: usize>(
         }
         loop {
             let step = steps_before + sim.steps;
+            ck.heartbeat(step, sim.t);
             if let Some(stop) = ck.due(step) {
                 let payload = (
                     ci as u64,

@@ -689,6 +689,9 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
     }
 
     // Time step: CFL on c_L with AV (continuum.md §1.9) and the force criterion.
+    if !(sim.num.cfl > 0.0 && sim.num.cfl <= 1.0) {
+        return Err(crate::error::SphError::CourantAboveLimit { cfl: sim.num.cfl });
+    }
     let dt_cfl = {
         let mut dt = sim.num.dt_max;
         for a in 0..nf {

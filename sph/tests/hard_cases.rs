@@ -292,9 +292,12 @@ fn tension_keeps_p_above_minus_t_with_and_without_artificial_stress() {
         assert!(r.yielded_in_tension > 0, "no tensile yield: {r:?}");
         assert!(r.min_p_over_t < -0.99, "p never reached −T: {r:?}");
         assert!(r.momentum_drift_rel < 1e-10, "{r:?}");
+        // Tensile yield caps the tension at −T, so the block keeps its spacing (0.97 Δx
+        // measured with and without ε); pairing under unbounded tension is tested on the
+        // elastic lattice of `tensile_instability_pairs_particles_without_artificial_stress_only`.
         assert!(
-            r.min_pair_distance_over_dx > 0.05,
-            "particles collapsed: {r:?}"
+            r.min_pair_distance_over_dx > 0.9,
+            "particles clumped: {r:?}"
         );
     }
 }
@@ -409,24 +412,47 @@ fn push_courant(num: Numerics, t_end: f64, max_steps: u64) -> CourantOutcome {
     }
 }
 
+/// Up to the Courant limit the adaptive step keeps the colliding disks' energy (measured
+/// |E/E₀ − 1| = 2.9e-5 at cfl 0.3 and 6.8e-4 at cfl 1: bounds 10× and 5×); above it the
+/// first step stops with an error naming `numerics.cfl`, before anything is integrated.
 #[test]
-fn courant_number_pushed_up_stops_clearly_or_stays_bounded() {
-    for cfl in [0.3, 1.0, 3.0, 10.0, 100.0] {
+fn courant_number_up_to_the_limit_keeps_energy_and_above_it_stops() {
+    for (cfl, bound) in [(0.3, 3e-4), (1.0, 3.5e-3)] {
         let num = Numerics {
             cfl,
             ..Numerics::default()
         };
         let o = push_courant(num, 3.0, 3000);
         report!("cfl {cfl}: {o:?}");
+        match o {
+            CourantOutcome::Bounded { energy_ratio } => assert!(
+                (energy_ratio - 1.0).abs() < bound,
+                "cfl {cfl}: energy ratio {energy_ratio}"
+            ),
+            CourantOutcome::Stopped { message, .. } => panic!("cfl {cfl}: stopped: {message}"),
+        }
+    }
+    for cfl in [1.5, 3.0, 100.0] {
+        let mut sim = collision(Numerics {
+            cfl,
+            ..Numerics::default()
+        });
+        match sim.step() {
+            Err(e @ SphError::CourantAboveLimit { .. }) => {
+                assert!(e.to_string().contains("numerics.cfl"), "{e}");
+                assert_eq!(sim.steps, 0);
+            }
+            other => panic!("cfl {cfl}: {other:?}"),
+        }
     }
 }
 
-/// A fixed Δt far above the CFL limit bypasses the adaptive step: the run must still stop
-/// with a clear error before its state turns non-finite.
+/// A fixed Δt above the Courant-number-1 limit bypasses the adaptive step: the run stops
+/// at its first step with an error naming `numerics.dt_fixed`, before any NaN.
 #[test]
-
 fn fixed_dt_far_above_cfl_stops_before_nan() {
-    // CFL step of the collision: ≈ 0.3 · 0.065 / (1.29 · 2.2) ≈ 7e-3.
+    // CFL step of the collision: ≈ 0.3 · 0.065 / (1.29 · 2.2) ≈ 7e-3; the limit at
+    // Courant number 1 is 2.3e-2 s, so 5× the CFL step is already above it.
     for factor in [5.0, 20.0, 100.0] {
         let num = Numerics {
             dt_fixed: Some(factor * 7e-3),
@@ -434,6 +460,34 @@ fn fixed_dt_far_above_cfl_stops_before_nan() {
         };
         let o = push_courant(num, 50.0, 3000);
         report!("dt_fixed {factor}× CFL: {o:?}");
+        match o {
+            CourantOutcome::Stopped { step, message } => {
+                assert_eq!(step, 0, "{message}");
+                assert!(message.contains("numerics.dt_fixed"), "{message}");
+            }
+            o => panic!("dt_fixed {factor}× CFL ran: {o:?}"),
+        }
+    }
+    // At half the limit the fixed step runs through the collision (the limit drops to
+    // 1.95e-2 s as the disks meet) and keeps the energy.
+    let o = push_courant(
+        Numerics {
+            dt_fixed: Some(1.0e-2),
+            ..Numerics::default()
+        },
+        3.0,
+        3000,
+    );
+    report!("dt_fixed 1.0e-2 s: {o:?}");
+    match o {
+        CourantOutcome::Bounded { energy_ratio } => {
+            // Measured 1.06e-4: bound 10×.
+            assert!(
+                (energy_ratio - 1.0).abs() < 1e-3,
+                "energy ratio {energy_ratio}"
+            )
+        }
+        o => panic!("dt_fixed 1e-2 s stopped: {o:?}"),
     }
 }
 
@@ -543,4 +597,72 @@ fn compaction_freezes_where_sigma_outruns_the_elastic_line() {
     // continuum.md §4.1: for K0 = 4.5 kPa, γ = 4 (frozen K) the freeze is at φ ≈ 0.47.
     let frozen = predicted_freeze(&sirono_par(KMode::Frozen));
     assert!((frozen - 0.47).abs() < 0.01, "φ_freeze = {frozen}");
+}
+
+// ---------------------------------------------------------------------------------------
+// Tensile instability.
+
+/// Smallest pair distance over Δx of a periodic 2D elastic lattice (K = 1, μ = 0.5,
+/// ρ₀ = 1, no yield) held in uniform tension: ρ = 0.9 ρ₀, so p = −0.1 K everywhere, with
+/// positions jittered by ±0.5 % Δx. SPH in tension is unstable without a correction
+/// (Swegle et al. 1995): the jitter grows and particles clump in pairs. Monaghan's (2000)
+/// artificial stress ε adds a repulsion at short range that holds the lattice.
+fn tension_lattice(eps: f64, t_end: f64) -> f64 {
+    let dx = 0.05;
+    let mat = Material::Elastic {
+        rho0: 1.0,
+        k: 1.0,
+        mu: 0.5,
+        yield_y: f64::INFINITY,
+    };
+    let rho = 0.9;
+    let mut pos = lattice(2, [0.0; 3], [1.0, 1.0, 0.0], dx, |_| true);
+    for (i, x) in pos.iter_mut().enumerate() {
+        // A fixed pseudo-random jitter (the fractional part of a large sine).
+        let r = |k: f64| ((i as f64 * 12.9898 + k * 78.233).sin() * 43_758.545_3).fract();
+        x[0] += 0.005 * dx * r(1.0);
+        x[1] += 0.005 * dx * r(2.0);
+    }
+    let p = particles(&pos, rho, dx, 1.3 * dx, mat.fresh(rho));
+    let periodic = Periodic {
+        on: [true, true, false],
+        lo: [0.0; 3],
+        len: [1.0, 1.0, 0.0],
+        rate: [0.0; 3],
+    };
+    let fx = Effects {
+        artificial_stress: eps,
+        as_n: 4,
+        as_dp: dx,
+        ..Effects::default()
+    };
+    let mut sim = Sim::<2>::new(p, vec![], mat, periodic, Numerics::default(), fx);
+    let mut dmin = f64::INFINITY;
+    while sim.t < t_end {
+        sim.step().unwrap_or_else(|e| panic!("ε = {eps}: {e}"));
+        assert!(state_finite(&sim), "ε = {eps}: step {}", sim.steps);
+    }
+    for i in 0..sim.p.len() {
+        for j in i + 1..sim.p.len() {
+            dmin = dmin.min(periodic.min_image(sim.p.x[i] - sim.p.x[j]).norm());
+        }
+    }
+    dmin / dx
+}
+
+#[test]
+fn tensile_instability_pairs_particles_without_artificial_stress_only() {
+    let t_end = 5.0;
+    let without = tension_lattice(0.0, t_end);
+    let with = tension_lattice(0.3, t_end);
+    report!("tension lattice: min distance {without:.3} Δx without AS, {with:.3} Δx with ε = 0.3");
+    // Measured at t = 5 (≈ 100 h/c): 0.037 Δx without, 0.967 Δx with ε = 0.3.
+    assert!(
+        with > 0.9,
+        "with artificial stress the lattice clumped: {with:.3} Δx"
+    );
+    assert!(
+        without < 0.2,
+        "no pairing without artificial stress: {without:.3} Δx"
+    );
 }

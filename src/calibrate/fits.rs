@@ -27,10 +27,13 @@ fn rows(f: &FitStage, out: &Path) -> anyhow::Result<StrengthTable> {
         let path = out
             .join("sweeps")
             .join(s)
-            .join(format!("{}.csv", f.quantity.sweep_kind()));
+            .join(format!("{}.csv", super::profile::sweep_kind(f.quantity)));
         let t = StrengthTable::read_csv(&path)
             .with_context(|| format!("fit {}: reading {}", f.name, path.display()))?;
-        sources.push(format!("sweeps/{s}/{}.csv", f.quantity.sweep_kind()));
+        sources.push(format!(
+            "sweeps/{s}/{}.csv",
+            super::profile::sweep_kind(f.quantity)
+        ));
         points.extend(t.points.into_iter().filter(|p| {
             (f.methods.is_empty() || p.method.as_ref().is_some_and(|m| f.methods.contains(m)))
                 && (f.variants.is_empty()

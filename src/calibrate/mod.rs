@@ -3,14 +3,16 @@
 //! stage's files in the output directory:
 //!
 //! 1. `phi-nc`: the φ–n_c map of the generators ([P] Fig. 1);
-//! 2. `sweep:<name>`: the tensile, shear and compression sweeps of the profile (each run builds
+//! 2. `sweeps`: the tensile, shear and compression sweeps that the fits read (each run builds
 //!    its sample, then pulls, shears or compresses it) → T(φ), S(φ), Σ(φ) tables;
 //! 3. `fits`: power laws per cake type and combined, the Güttler-type law for Σ, with
 //!    uncertainties (`dustcal_calibration::fit`);
 //! 4. `table`: the material table for SPH, tabulated from the fits over the measured φ range;
 //! 5. `sph`: the SPH scenes under the shear models A–D, driven by this run's table and by
 //!    the published laws;
-//! 6. `report`: `REPORT.md` with figures (`dustcal_report`).
+//! 6. `figure-sweeps`: the sweeps that only the figures read (interaction, energy, sample size,
+//!    cake types, grain radius), after the SPH comparison so the table does not wait for them;
+//! 7. `report`: `REPORT.md` with figures (`dustcal_report`).
 //!
 //! Resumable stage by stage and run by run: a finished run (its `summary.json`) is never
 //! rerun, an interrupted one continues from its checkpoint; fits, table and report are
@@ -174,16 +176,21 @@ pub fn calibrate(opts: &CalibrateOptions) -> anyhow::Result<Finish> {
             expected_s: p.expected_minutes.map(|m| m * 60.0),
         });
     }
-    if !sweeps.is_empty() {
-        // One stage, one queue: the runs of every sweep share the workers.
+    // The sweeps that feed a fit run before the fits; the sweeps that only feed figures run
+    // after the SPH comparison, so that the material table and the model comparison do not
+    // wait for them. Within a stage one queue: the runs of its sweeps share the workers.
+    let sweep_minutes = |stage: SweepSet| -> f64 {
+        prof.sweeps
+            .iter()
+            .filter(|(n, _)| SweepSet::of(&prof, n) == stage)
+            .map(|(_, s)| s.expected_minutes.unwrap_or(0.0) * 60.0)
+            .sum()
+    };
+    let has = |stage: SweepSet| sweeps.iter().any(|(n, _)| SweepSet::of(&prof, n) == stage);
+    if has(SweepSet::Fits) {
         plan.push(Stage {
-            name: "sweeps".into(),
-            expected_s: Some(
-                prof.sweeps
-                    .values()
-                    .map(|s| s.expected_minutes.unwrap_or(0.0) * 60.0)
-                    .sum(),
-            ),
+            name: SweepSet::Fits.stage().into(),
+            expected_s: Some(sweep_minutes(SweepSet::Fits)),
         });
     }
     plan.push(Stage {
@@ -201,6 +208,12 @@ pub fn calibrate(opts: &CalibrateOptions) -> anyhow::Result<Finish> {
                 expected_s: sc.expected_minutes.map(|m| m * 60.0),
             });
         }
+    }
+    if has(SweepSet::Figures) {
+        plan.push(Stage {
+            name: SweepSet::Figures.stage().into(),
+            expected_s: Some(sweep_minutes(SweepSet::Figures)),
+        });
     }
     plan.push(Stage {
         name: "report".into(),
@@ -225,7 +238,9 @@ pub fn calibrate(opts: &CalibrateOptions) -> anyhow::Result<Finish> {
             .iter()
             .map(|s| {
                 let rec = man.stage(&s.name);
-                if rec.is_some_and(|r| r.status == "done") && s.name != "sweeps" {
+                if rec.is_some_and(|r| r.status == "done")
+                    && SweepSet::from_stage(&s.name).is_none()
+                {
                     0.0
                 } else {
                     s.expected_s.unwrap_or(0.0)
@@ -313,6 +328,42 @@ pub fn calibrate(opts: &CalibrateOptions) -> anyhow::Result<Finish> {
     })
 }
 
+/// Which sweep stage a sweep belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SweepSet {
+    /// Named by a fit: runs before the fits.
+    Fits,
+    /// Only drawn in the report's figures: runs after the SPH comparison.
+    Figures,
+}
+
+impl SweepSet {
+    fn of(prof: &Profile, sweep: &str) -> Self {
+        if prof
+            .fits
+            .iter()
+            .any(|f| f.sweeps.iter().any(|s| s == sweep))
+        {
+            SweepSet::Fits
+        } else {
+            SweepSet::Figures
+        }
+    }
+
+    fn stage(self) -> &'static str {
+        match self {
+            SweepSet::Fits => "sweeps",
+            SweepSet::Figures => "figure-sweeps",
+        }
+    }
+
+    fn from_stage(name: &str) -> Option<Self> {
+        [SweepSet::Fits, SweepSet::Figures]
+            .into_iter()
+            .find(|s| s.stage() == name)
+    }
+}
+
 struct Stagectx<'a> {
     label: &'a str,
     mode: Mode,
@@ -360,7 +411,11 @@ fn run_stage(
             note: String::new(),
         });
     }
-    if name == "sweeps" {
+    if let Some(set) = SweepSet::from_stage(name) {
+        let sweeps: Vec<&(String, SweepFile)> = sweeps
+            .iter()
+            .filter(|(n, _)| SweepSet::of(prof, n) == set)
+            .collect();
         let jobs = sweeps
             .iter()
             .map(|(n, f)| {

@@ -83,30 +83,15 @@ pub struct SweepStage {
     pub expected_minutes: Option<f64>,
 }
 
-/// The quantity a fit describes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Quantity {
-    Tensile,
-    Shear,
-    Compressive,
-}
+/// The quantity a fit describes (the material table's column).
+pub use dustcal_calibration::table::Quantity;
 
-impl Quantity {
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Tensile => "tensile",
-            Self::Shear => "shear",
-            Self::Compressive => "compressive",
-        }
-    }
-    /// The sweep kind whose tables hold this quantity.
-    pub fn sweep_kind(self) -> &'static str {
-        match self {
-            Self::Tensile => "tensile",
-            Self::Shear => "shear",
-            Self::Compressive => "compression",
-        }
+/// The sweep kind whose tables hold quantity `q`.
+pub fn sweep_kind(q: Quantity) -> &'static str {
+    match q {
+        Quantity::Tensile => "tensile",
+        Quantity::Shear => "shear",
+        Quantity::Compressive => "compression",
     }
 }
 

@@ -74,6 +74,37 @@ fn sample(g: &GeneratorSpec, m: &Material, phi_label: f64, dt: f64) -> (f64, f64
     }
 }
 
+/// The grains a sample build holds before any slice: RBD at its bulk φ ≈ 0.15 over the
+/// footprint and height, BAM its particle count, a lattice its sites at the occupancy.
+/// What the build's memory and time scale with.
+pub fn built_grains(g: &GeneratorSpec, m: &Material) -> f64 {
+    let vp = grain_volume_um3(m);
+    match g {
+        GeneratorSpec::Rbd {
+            particles,
+            footprint_x_um,
+            footprint_z_um,
+            height_um,
+            ..
+        } => particles.map(|n| n as f64).unwrap_or_else(|| {
+            0.15 * footprint_x_um * footprint_z_um * height_um.unwrap_or(10.0) / vp
+        }),
+        GeneratorSpec::Bam { particles, .. } => *particles as f64,
+        GeneratorSpec::Lattice {
+            size_um,
+            occupancy,
+            target_phi,
+            ..
+        } => {
+            let phi = target_phi.unwrap_or(0.74 * occupancy.unwrap_or(1.0));
+            phi * size_um[0] * size_um[1] * size_um[2] / vp
+        }
+        GeneratorSpec::Compaction(c) => built_grains(&c.base, m),
+        GeneratorSpec::Relax(r) => built_grains(&r.base, m),
+        GeneratorSpec::Import { .. } | GeneratorSpec::Load { .. } => 1000.0,
+    }
+}
+
 /// Expected grains, grain-steps (sample build included) and memory [MB] of a run.
 pub fn estimate(scene: &Scene, phi_label: f64) -> (f64, f64, f64) {
     let Ok(m) = Material::new(scene.material.clone()) else {
@@ -127,6 +158,11 @@ pub fn estimate(scene: &Scene, phi_label: f64) -> (f64, f64, f64) {
     };
     // Resident memory: about 1 kB per grain (the engine's state, contacts and lists) plus
     // the series and the binary.
-    let mem_mb = 64.0 + n * 2.0e-3;
+    // The build holds the unsliced sample.
+    let held = scene
+        .sample
+        .as_ref()
+        .map_or(n, |g| built_grains(g, &m).max(n));
+    let mem_mb = 64.0 + held * 2.0e-3;
     (n, n * steps + build, mem_mb)
 }

@@ -181,12 +181,37 @@ impl GeneratorSpec {
                 height_um,
                 target_phi,
                 slice_um,
+                footprint_x_um,
+                footprint_z_um,
                 ..
             } => {
+                for (key, v) in [
+                    ("footprint_x_um", footprint_x_um),
+                    ("footprint_z_um", footprint_z_um),
+                ] {
+                    check_positive(
+                        key,
+                        *v,
+                        "give the footprint edge in µm, larger than one grain diameter",
+                    )?;
+                }
                 match (particles, height_um) {
                     (Some(n), None) => check_count("particles", *n)?,
                     (None, Some(h)) => {
-                        check_positive("height_um", *h, "give the deposit height in µm")?
+                        check_positive("height_um", *h, "give the deposit height in µm")?;
+                        // RBD's bulk φ ≈ 0.15: the grains the deposit will hold.
+                        let expected = 0.15 * footprint_x_um * footprint_z_um * h
+                            / (4.0 / 3.0
+                                * std::f64::consts::PI
+                                * material.params.radius_um.powi(3));
+                        if expected.is_nan() || expected > MAX_PARTICLES as f64 {
+                            return Err(InputError::invalid(
+                                "sample.height_um",
+                                format!(
+                                    "a deposit of {footprint_x_um} × {footprint_z_um} µm² and {h} µm height would hold about {expected:.2e} grains, more than {MAX_PARTICLES}: give a smaller footprint or height"
+                                ),
+                            ));
+                        }
                     }
                     _ => {
                         return Err(InputError::invalid(

@@ -415,6 +415,12 @@ pub fn decode(bytes: &[u8], path: &Path, options: &ReadOptions) -> Result<Sample
 /// Physical checks of a sample: finite numbers, a valid sorted contact list and no
 /// overlap beyond the limits (see the constants). Errors say what is wrong and the fix.
 pub fn check_sample(sample: &Sample, overlaps: bool) -> Result<(), String> {
+    if sample.is_empty() {
+        return Err(
+            "the sample holds no grains: nothing to simulate; generate it again with a larger size_um or target_phi"
+                .into(),
+        );
+    }
     let named: [(&str, &Vec<Vector3<f64>>); 5] = [
         ("positions", &sample.positions),
         ("velocities", &sample.velocities),
