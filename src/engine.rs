@@ -877,6 +877,172 @@ impl Simulation {
     }
 
     /// Replaces the walls (wall contacts are dropped and re-detected).
+    /// Checks a simulation decoded from a checkpoint before it is stepped: a payload whose
+    /// hash is valid can still hold arrays that disagree (a build with another layout, a
+    /// damaged writer). Every per-grain array has one entry per grain, positions and
+    /// velocities are finite, Δt is within the spring-period limit, every contact names
+    /// two grains i < j of the sample with its state arrays of one length (or empty when
+    /// the effect is off), and the per-grain offsets of the contact list are consistent.
+    pub fn check_decoded(&self) -> Result<(), String> {
+        let n = self.pos.len();
+        if n == 0 {
+            return Err("it holds no grains".into());
+        }
+        for (name, len) in [
+            ("velocities", self.vel.len()),
+            ("angular velocities", self.omega.len()),
+            ("forces", self.force.len()),
+            ("torques", self.torque.len()),
+            ("prescribed flags", self.kinematic.len()),
+        ] {
+            if len != n {
+                return Err(format!("{len} {name} for {n} grains"));
+            }
+        }
+        self.effects
+            .validate()
+            .map_err(|e| format!("its effects are invalid: {e}"))?;
+        if self.layout != Layout::of(&self.effects) {
+            return Err("its contact-state layout does not match its effects".into());
+        }
+        if let Some(f) = self.velocity_damping
+            && !(f > 0.0 && f <= 1.0)
+        {
+            return Err(format!("velocity damping factor {f} is outside (0, 1]"));
+        }
+        if !self.external_power.is_finite() || !self.ledger.total().is_finite() {
+            return Err("its energy ledger is not finite".into());
+        }
+        // The derived constants must be the ones the parameters give.
+        match Material::new(self.material.params.clone()) {
+            Ok(m) if format!("{m:?}") == format!("{:?}", self.material) => {}
+            Ok(_) => {
+                return Err("the material's derived constants differ from its parameters".into());
+            }
+            Err(e) => return Err(format!("its material is invalid: {e}")),
+        }
+        let finite3 = |v: &[V3]| v.iter().position(|x| !x.iter().all(|c| c.is_finite()));
+        for (name, v) in [
+            ("position", &self.pos),
+            ("velocity", &self.vel),
+            ("angular velocity", &self.omega),
+            ("force", &self.force),
+            ("torque", &self.torque),
+            ("next force", &self.force_new),
+            ("next torque", &self.torque_new),
+            ("Verlet reference position", &self.ref_pos),
+            ("wall reference position", &self.ref_walls),
+        ] {
+            if let Some(i) = finite3(v) {
+                return Err(format!("entry {i} of the {name}s is not finite"));
+            }
+        }
+        if !(self.time.is_finite() && self.skin.is_finite() && self.skin > 0.0) {
+            return Err(format!(
+                "time {:e} s or Verlet skin {:e} cm is not a finite positive number",
+                self.time, self.skin
+            ));
+        }
+        if let Some(&k) = self.kinematic_list.iter().find(|&&k| k >= n) {
+            return Err(format!("prescribed grain {k} of {n}"));
+        }
+        let (name, shortest) = self.material.shortest_spring_period();
+        if !(self.dt > 0.0 && self.dt <= MAX_DT_FRACTION * shortest * (1.0 + 1e-12)) {
+            return Err(format!(
+                "Δt = {:e} s is outside (0, 0.05 {name} = {:e} s]",
+                self.dt,
+                MAX_DT_FRACTION * shortest
+            ));
+        }
+        let p = &self.pairs;
+        let m = p.ij.len();
+        if let Some((k, ij)) =
+            p.ij.iter()
+                .enumerate()
+                .find(|(_, ij)| !(ij[0] < ij[1] && (ij[1] as usize) < n))
+        {
+            return Err(format!(
+                "contact {k} joins grains {} and {} of {n}",
+                ij[0], ij[1]
+            ));
+        }
+        for (name, len) in [
+            ("active flags", p.active.len()),
+            ("rolling pointers", p.ptr.len()),
+            ("twist angles", p.twist.len()),
+            ("stored overlaps", p.stored.len()),
+            ("damping forces", p.damp_force.len()),
+            ("glue factors", p.kappa.len()),
+        ] {
+            if len != m && len != 0 {
+                return Err(format!("{len} {name} for {m} contacts"));
+            }
+        }
+        // A contact is active only while its grains are within the break distance
+        // 2r + δ_c (the kernel breaks it beyond, at the positions it ends the step with).
+        let reach = 2.0 * self.material.radius + self.material.pair.delta_c;
+        if let Some(k) = (0..m).find(|&k| {
+            p.active[k] && {
+                let [i, j] = p.ij[k];
+                (self.pos[i as usize] - self.pos[j as usize]).norm() > reach * (1.0 + 1e-9)
+            }
+        }) {
+            let [i, j] = p.ij[k];
+            return Err(format!(
+                "contact {k} of grains {i} and {j} is active beyond the break distance 2r + δ_c"
+            ));
+        }
+        let ptr_bad = p
+            .ptr
+            .iter()
+            .position(|pp| !pp.iter().all(|v| v.iter().all(|c| c.is_finite())));
+        let scalar_bad = [&p.twist, &p.stored, &p.damp_force, &p.kappa]
+            .iter()
+            .find_map(|v| v.iter().position(|x| !x.is_finite()));
+        if let Some(k) = ptr_bad.or(scalar_bad) {
+            return Err(format!("the state of contact {k} is not finite"));
+        }
+        if p.first.len() != n + 1
+            || p.first.first() != Some(&0)
+            || p.first.last().map(|&l| l as usize) != Some(m)
+            || p.first.windows(2).any(|w| w[0] > w[1])
+        {
+            return Err(format!(
+                "the contact offsets ({} entries) do not match {n} grains and {m} contacts",
+                p.first.len()
+            ));
+        }
+        let wl = &self.wall_list;
+        let wall_state_bad = wl
+            .ptr
+            .iter()
+            .chain(&wl.anchor)
+            .chain(&wl.force)
+            .any(|v| !v.iter().all(|c| c.is_finite()))
+            || [&wl.twist, &wl.stored, &wl.damp_force, &wl.scale]
+                .iter()
+                .any(|v| v.iter().any(|x| !x.is_finite()));
+        if wall_state_bad {
+            return Err("the state of a wall contact is not finite".into());
+        }
+        if let Some(pw) = wl
+            .pw
+            .iter()
+            .find(|pw| pw[0] as usize >= n || pw[1] as usize >= self.walls.len())
+        {
+            return Err(format!(
+                "a wall contact joins grain {} and wall {}",
+                pw[0], pw[1]
+            ));
+        }
+        if let Some((w, _)) = self.walls.iter().enumerate().find(|(_, w)| {
+            !(w.distance(&V3::zeros()).is_finite() && w.velocity.iter().all(|c| c.is_finite()))
+        }) {
+            return Err(format!("wall {w} has a non-finite plane or velocity"));
+        }
+        Ok(())
+    }
+
     pub fn set_walls(&mut self, walls: Vec<Wall>) -> Result<(), RunError> {
         self.walls = walls;
         self.wall_list.clear(self.len());

@@ -436,6 +436,18 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
     let dt = time_step(&material, scene.integrator.dt_fraction)?;
     let mut stage = if resume {
         let (h, stage): (_, Stage) = ck.load(opts.allow_other_build)?;
+        let sim = match &stage {
+            Stage::Build(b) => b.simulation(),
+            Stage::Experiment(e) => &e.sim,
+        };
+        sim.check_decoded().map_err(|e| {
+            InputError::file(
+                ck.path(),
+                format!(
+                    "the checkpoint is inconsistent ({e}): delete it (or pass --fresh) to start the run over"
+                ),
+            )
+        })?;
         ck.resumed(h.meta.step, h.meta.wall_seconds);
         eprintln!(
             "resuming {} from step {} (t = {:e} s)",

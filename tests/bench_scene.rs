@@ -177,7 +177,12 @@ fn the_verlet_skin_does_not_change_a_single_bit() {
     );
     assert!(small.candidates() < large.candidates());
     // Contacts were made and broken on the way (the cake moved).
-    assert!(small.ledger.contacts_broken > 0 || small.ledger.contacts_made > 0);
+    assert!(
+        small.ledger.contacts_broken > 0 && small.ledger.contacts_made > 0,
+        "made {}, broken {}",
+        small.ledger.contacts_made,
+        small.ledger.contacts_broken
+    );
     assert_eq!(small.contacts(), large.contacts());
     assert_eq!(small.contact_counts(), large.contact_counts());
     assert!(bits(&small.pos) == bits(&large.pos), "positions differ");

@@ -397,6 +397,77 @@ steps = 400
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A payload edit under a valid hash: NaN written over 8 bytes at 48 places spread over
+/// the payload of a free run's checkpoint, the hash re-stamped. Each resume must end in a
+/// clear error (the decoder's, the consistency check after decoding, or the engine's
+/// non-finite watchdog for a value that decodes as a finite but absurd number, such as a
+/// lone grain at 1e270 cm) or finish with a finite summary; never a panic. The check after
+/// decoding must catch some of them.
+#[test]
+fn payload_edits_under_a_valid_hash_are_caught_after_decoding() {
+    let text = r#"
+[scene]
+name = "payload-edits"
+seed = 2
+[sample]
+method = "lattice"
+size_um = [3.0, 3.0, 3.0]
+[experiment]
+kind = "free"
+steps = 300
+initial_speed_cm_s = 2.0
+"#;
+    let scene = Scene::parse(text, Path::new("payload-edits")).unwrap();
+    let dir = tmp("payload-edits");
+    assert!(matches!(
+        run_scene_with(&scene, &dir, &opts(Resume::Refuse, Some(100))),
+        Err(RunError::Interrupted { step: 100, .. })
+    ));
+    let path = dir.join(checkpoint::FILE_NAME);
+    let good = std::fs::read(&path).unwrap();
+    let header_end = {
+        let a = good.iter().position(|&b| b == b'\n').unwrap() + 1;
+        a + good[a..].iter().position(|&b| b == b'\n').unwrap() + 1
+    };
+    let payload_len = good.len() - header_end;
+    let (mut inconsistent, mut decode, mut finished) = (0, 0, 0);
+    for k in 0..48 {
+        let at = header_end + k * (payload_len - 8) / 47;
+        let mut bad = good.clone();
+        bad[at..at + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+        let hash = format!("{:016x}", dustcal_persist::fnv1a64(&bad[header_end..]));
+        std::fs::write(&path, &bad).unwrap();
+        edit_header(&path, |h| h["payload_fnv1a64"] = hash.into());
+        match run_scene_with(&scene, &dir, &opts(Resume::Require, None)) {
+            Ok(s) => {
+                finished += 1;
+                for (key, v) in s.0.iter() {
+                    let finite = v.as_f64().is_none_or(f64::is_finite) && !v.is_null();
+                    assert!(finite, "edit at byte {at}: finished with {key} = {v}");
+                }
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                assert!(!msg.is_empty(), "edit at byte {at}: an empty message");
+                if msg.contains("inconsistent") {
+                    inconsistent += 1;
+                } else {
+                    decode += 1;
+                }
+            }
+        }
+        // The next edit starts from the good file again (a finished run removed it).
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(&path, &good).unwrap();
+    }
+    eprintln!(
+        "payload edits: {inconsistent} inconsistent, {decode} undecodable, {finished} finished"
+    );
+    assert!(inconsistent > 0, "the check after decoding caught nothing");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 // ---------------------------------------------------------------------------------------
 // The binary: (2) SIGKILL, (3) kills at several moments, (5) Ctrl-C.
 // ---------------------------------------------------------------------------------------

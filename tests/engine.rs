@@ -15,8 +15,8 @@ type V3 = Vector3<f64>;
 
 /// A deterministic 32-grain cluster: a 4×4×2 cubic block at the equilibrium distance,
 /// jittered by ±2 % of δ₀ so that the contacts are not all alike, with random-looking
-/// velocities (10 cm/s) and spins.
-fn block32(m: &Material) -> Sample {
+/// velocities (uniform in ±`speed`/2 cm/s per component) and spins.
+fn block32_at(m: &Material, speed: f64) -> Sample {
     let mut state = 0x2545_f491_4f6c_dd1du64;
     let mut rnd = move || {
         state ^= state << 13;
@@ -36,13 +36,18 @@ fn block32(m: &Material) -> Sample {
     }
     let mut s = Sample::at_rest(m.params.clone(), pos, Provenance::default());
     s.velocities = (0..32)
-        .map(|_| V3::new(rnd(), rnd(), rnd()) * 20.0)
+        .map(|_| V3::new(rnd(), rnd(), rnd()) * speed)
         .collect();
     s.angular_velocities = (0..32)
         .map(|_| V3::new(rnd(), rnd(), rnd()) * 4e5)
         .collect();
     s.detect_contacts(m.radius);
     s
+}
+
+/// The block at ±10 cm/s: it stays together.
+fn block32(m: &Material) -> Sample {
+    block32_at(m, 20.0)
 }
 
 fn all_effects() -> Effects {
@@ -55,7 +60,8 @@ fn all_effects() -> Effects {
 #[test]
 fn isolated_cluster_conserves_momentum_and_angular_momentum() {
     let m = Material::silicate();
-    let s = block32(&m);
+    // ±1 m/s: fast enough that bonds break and grains collide again.
+    let s = block32_at(&m, 200.0);
     let mut sim = Simulation::new(
         m.clone(),
         all_effects(),
@@ -65,7 +71,7 @@ fn isolated_cluster_conserves_momentum_and_angular_momentum() {
     .unwrap();
     let p0 = sim.momentum();
     let l0 = sim.angular_momentum();
-    let pscale = m.mass * 20.0 * 32.0;
+    let pscale = m.mass * 200.0 * 32.0;
     let lscale = pscale * 4.0 * m.radius;
     for _ in 0..20_000 {
         sim.step().unwrap();
@@ -80,7 +86,14 @@ fn isolated_cluster_conserves_momentum_and_angular_momentum() {
     let dl = (sim.angular_momentum() - l0).norm() / lscale;
     assert!(dp < 1e-12, "momentum drift {dp:e}");
     assert!(dl < 1e-10, "angular momentum drift {dl:e}");
-    assert!(sim.ledger.contacts_made + sim.ledger.contacts_broken > 0 || sim.contacts() > 0);
+    // The conservation held through contact events: the spinning block made and broke
+    // contacts on the way.
+    assert!(
+        sim.ledger.contacts_made > 0 && sim.ledger.contacts_broken > 0,
+        "made {}, broken {}",
+        sim.ledger.contacts_made,
+        sim.ledger.contacts_broken
+    );
 }
 
 /// A disabled effect contributes exactly nothing: twisting off is bitwise the same

@@ -194,11 +194,11 @@ fn loader_rejects_each_bad_case() {
         let dir = (s.positions[c.i as usize] - s.positions[c.j as usize]).normalize();
         s.positions[c.i as usize] = s.positions[c.j as usize] + dir * (2.0 * m.radius - 5.0 * d0);
     });
-    let ok = sample_file::decode(&mid, p, &Default::default());
-    assert!(
-        ok.is_ok() || ok.unwrap_err().to_string().contains("overlap"),
-        "moving one grain may touch another"
-    );
+    // Moving grain i along its bond moves it away from its other neighbours in this
+    // sample: the file must be accepted.
+    if let Err(e) = sample_file::decode(&mid, p, &Default::default()) {
+        panic!("a listed contact compressed by 5 δ₀ was refused: {e}");
+    }
     // Contact list damage.
     expect_reject(
         &encoded_with(|s| s.contacts.swap(0, 1)),

@@ -910,6 +910,11 @@ pub struct Compactor {
 }
 
 impl Compactor {
+    /// The simulation in the compaction box (read-only).
+    pub fn simulation(&self) -> &Simulation {
+        &self.sim
+    }
+
     /// Puts `base` into its box and starts the walls (`spec` validated by the caller).
     pub fn start(
         spec: &CompactionSpec,

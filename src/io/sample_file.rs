@@ -52,15 +52,8 @@ pub struct Header {
     pub payload_fnv1a64: String,
 }
 
-/// FNV-1a 64 (Fowler–Noll–Vo), a cheap corruption check.
-fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf29ce484222325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x100000001b3);
-    }
-    h
-}
+/// FNV-1a 64 (Fowler–Noll–Vo), a cheap corruption check: the checkpoints' hash.
+use dustcal_persist::fnv1a64;
 
 fn layout() -> Vec<String> {
     [
