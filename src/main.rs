@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -19,6 +19,9 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run a scene: writes DIR/series.csv and DIR/summary.json.
+    #[command(
+        after_help = "Examples:\n  dustcal run scenes/cluster-ledger.toml --out out/ledger        # 64 grains, energy ledger, seconds\n  dustcal run scenes/tensile-quick.toml --out out/tensile\n  dustcal run scenes/tensile-quick.toml --out out/tensile --resume   # after Ctrl-C"
+    )]
     Run {
         /// The scene file (TOML), e.g. scenes/cluster-ledger.toml.
         scene: PathBuf,
@@ -35,10 +38,16 @@ enum Command {
     },
     /// Build the sample of a scene and write it (DIR/sample.dcs, DIR/sample.xyz); a
     /// `method = "compaction"` build checkpoints and resumes like a run.
+    #[command(
+        after_help = "Examples:\n  dustcal generate scenes/tensile-quick.toml --out out/cake     # the scene's [sample] only\n  dustcal generate my-cake.toml --out out/cake --resume           # a compaction build after Ctrl-C"
+    )]
     Generate {
+        /// The scene file (TOML) whose `[sample]` is built, e.g. scenes/tensile-quick.toml.
         scene: PathBuf,
+        /// Output directory (sample.dcs, sample.xyz, summary.json).
         #[arg(long)]
         out: PathBuf,
+        /// No progress bar.
         #[arg(long)]
         quiet: bool,
         #[command(flatten)]
@@ -54,11 +63,16 @@ enum Command {
     Sweep(SweepCommand),
     /// Map out the φ–n_c relation of the sample generators (the paper's Fig. 1):
     /// DIR/phi_nc.csv and DIR/summary.json.
+    #[command(
+        after_help = "Examples:\n  dustcal phi-nc sweeps/phi-nc.toml --out out/phi-nc     # every generator, about a minute here"
+    )]
     PhiNc {
         /// The φ–n_c sweep file (TOML), e.g. sweeps/phi-nc.toml.
         file: PathBuf,
+        /// Output directory (phi_nc.csv, summary.json).
         #[arg(long)]
         out: PathBuf,
+        /// No progress output.
         #[arg(long)]
         quiet: bool,
     },
@@ -94,13 +108,22 @@ enum Command {
     Study(StudyCommand),
     /// Write DIR/REPORT.md and its figures (SVG, PNG and CSV under DIR/figures) from a
     /// calibration directory.
+    #[command(
+        after_help = "Examples:\n  dustcal report reports/quick      # redraw the report of a calibration (seconds)"
+    )]
     Report {
         /// A directory written by `dustcal calibrate`.
         dir: PathBuf,
     },
     /// Fit a strength table (power law, exponential or Güttler) with uncertainties.
+    #[command(
+        after_help = "Examples:\n  dustcal fit reports/quick/sweeps/tensile-bam/tensile.csv --model power --relative\n  dustcal fit reports/quick/sweeps/compression/compression.csv --model guttler --variant v3 --json out/sigma.json"
+    )]
     Fit(dustcal_calibration::cli::FitArgs),
     /// Write a material table (T, S, Σ on a φ grid) for the SPH solver.
+    #[command(
+        after_help = "Examples:\n  dustcal table --published --out out/material.csv      # the paper's laws\n  dustcal calibrate --profile quick                     # our own: DIR/material.csv"
+    )]
     Table(dustcal_calibration::cli::TableArgs),
     /// Run a porous-SPH scene (`dustcal sph SCENE.toml --out DIR`), or compare shear
     /// models on it (`dustcal sph compare SCENE.toml --models A,B,C,D --out DIR`).
@@ -279,7 +302,11 @@ impl ResumeArgs {
 const EXIT_INTERRUPTED: u8 = 130;
 
 #[derive(clap::Args)]
-#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true,
+    after_help = "Examples:\n  dustcal sph sph/scenes/simple-shear.toml --out out/shear                # about a minute\n  dustcal sph sph/scenes/brazilian-disk.toml --table reports/quick/material.csv --model B --out out/bd\n  dustcal sph compare sph/scenes/simple-shear.toml --models A,B,C,D --out out/compare"
+)]
 struct SphCommand {
     #[command(subcommand)]
     sub: Option<SphSub>,
@@ -313,11 +340,24 @@ struct SphCommand {
 #[derive(Subcommand)]
 enum SphSub {
     /// Run a scene under several shear models; writes DIR/comparison.csv and .json.
+    #[command(
+        after_help = "Examples:\n  dustcal sph compare sph/scenes/simple-shear.toml --models A,B,C,D --out out/compare\n  dustcal sph compare sph/scenes/brazilian-disk.toml --table reports/quick/material.csv --out out/bd"
+    )]
     Compare(dustcal_sph::cli::CompareArgs),
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // `--version` names the build, as the checkpoints and summaries do.
+    let version: &'static str = Box::leak(
+        format!(
+            "{} (build fingerprint {})",
+            env!("CARGO_PKG_VERSION"),
+            dustcal::checkpoint::build_fingerprint()
+        )
+        .into_boxed_str(),
+    );
+    let matches = Cli::command().version(version).get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     if matches!(
         cli.command,
         Command::Run { .. }

@@ -242,22 +242,38 @@ pub fn fit_report_json(r: &FitResult) -> Value {
     })
 }
 
+/// The weighting as the options name it.
+fn weighting_name(w: Weighting) -> &'static str {
+    match w {
+        Weighting::Auto => "automatic",
+        Weighting::InverseVariance => "inverse-variance",
+        Weighting::Unweighted => "equal (--unweighted)",
+        Weighting::Relative => "equal relative (--relative)",
+    }
+}
+
 /// Human-readable summary of a fit.
 pub fn fit_report_text(r: &FitResult) -> String {
     let mut s = format!(
-        "{}: {}  ({} points, {} runs, {} <= phi < {}, {:?} weights)\n",
+        "{}: {}  ({} points, {} runs, {} <= phi < {}, {} weights)\n",
         r.source,
         r.model.formula(),
         r.points,
         r.runs,
         r.phi_range.phi_min,
         r.phi_range.phi_max,
-        r.weighting
+        weighting_name(r.weighting)
     );
     for (k, name) in r.names.iter().enumerate() {
+        // "1" is the SI unit of a pure number: printed as nothing.
+        let unit = if r.units[k] == "1" {
+            ""
+        } else {
+            r.units[k].as_str()
+        };
         s += &format!(
-            "  {name:>6} = {:.6e} ± {:.3e} {}",
-            r.params[k], r.stderr[k], r.units[k]
+            "  {name:>6} = {:.6e} ± {:.3e} {unit}",
+            r.params[k], r.stderr[k]
         );
         if let Some(b) = &r.bootstrap {
             s += &format!(

@@ -1,0 +1,49 @@
+//! The command line as a new user meets it: `--version` names the build, and every
+//! subcommand's help ends with examples.
+
+use std::process::Command;
+
+fn dustcal(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_dustcal"))
+        .args(args)
+        .output()
+        .expect("dustcal runs");
+    assert!(out.status.success(), "dustcal {args:?}: {out:?}");
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn version_names_the_build_fingerprint() {
+    let v = dustcal(&["--version"]);
+    let want = format!(
+        "dustcal {} (build fingerprint {})",
+        env!("CARGO_PKG_VERSION"),
+        dustcal::checkpoint::build_fingerprint()
+    );
+    assert_eq!(v.trim(), want);
+}
+
+#[test]
+fn every_subcommand_help_has_examples() {
+    for cmd in [
+        &["run"][..],
+        &["generate"],
+        &["phi-nc"],
+        &["sweep"],
+        &["calibrate"],
+        &["study", "accuracy"],
+        &["report"],
+        &["fit"],
+        &["table"],
+        &["sph"],
+        &["sph", "compare"],
+    ] {
+        let mut args = cmd.to_vec();
+        args.push("--help");
+        let help = dustcal(&args);
+        assert!(
+            help.contains("Examples:\n  dustcal "),
+            "dustcal {cmd:?} --help has no examples:\n{help}"
+        );
+    }
+}
