@@ -47,3 +47,26 @@ fn every_subcommand_help_has_examples() {
         );
     }
 }
+
+/// A missing file is named once with its OS error, not once per level of the error chain.
+#[test]
+fn a_missing_file_is_reported_once() {
+    let dir = std::env::temp_dir().join(format!("dustcal-missing-{}", std::process::id()));
+    let out_dir = dir.join("out");
+    let out = out_dir.to_str().unwrap();
+    for args in [
+        &["run", "missing.toml", "--out", out][..],
+        &["fit", "missing.csv"],
+        &["sph", "missing.toml", "--out", out],
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_dustcal"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "{args:?} succeeded");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(err.matches("os error").count(), 1, "{args:?}: {err}");
+        assert!(err.contains("missing."), "{args:?}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -8,13 +8,13 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {
     /// Filesystem error, with the path involved.
-    #[error("{path}: {source}")]
+    // The cause is part of the message, not an error source: a chain printer would repeat it.
+    #[error("{path}: {cause}")]
     Io {
         /// File being read or written.
         path: PathBuf,
         /// Underlying error.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 
     /// The CSV could not be parsed at all (bad quoting, ragged rows, ...).
@@ -129,7 +129,7 @@ impl CalibrationError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Self::Io {
             path: path.into(),
-            source,
+            cause: source,
         }
     }
 }

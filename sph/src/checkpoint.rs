@@ -69,7 +69,7 @@ pub fn scene_identity(sc: &Scene) -> Result<Value, SphError> {
     if let (Some(path), Some(obj)) = (&sc.material.table, v.as_object_mut()) {
         let bytes = std::fs::read(path).map_err(|source| SphError::Io {
             path: path.clone(),
-            source,
+            cause: source,
         })?;
         obj.insert(
             "material_table_fnv1a64".into(),
@@ -272,7 +272,7 @@ impl Checkpointer {
             container::write_file(&path, FORMAT_VERSION, &meta, payload).map_err(|source| {
                 SphError::Io {
                     path: path.clone(),
-                    source,
+                    cause: source,
                 }
             })?;
         self.save_seconds += t0.elapsed().as_secs_f64();

@@ -104,11 +104,12 @@ pub enum SphError {
     #[error(transparent)]
     Persist(#[from] dustcal_persist::PersistError),
     /// I/O failure.
-    #[error("{path}: {source}")]
+    // The cause is part of the message, not an error source: a chain printer would repeat it.
+    #[error("{path}: {cause}")]
     Io {
         /// File.
         path: PathBuf,
         /// Cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }

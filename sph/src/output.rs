@@ -13,7 +13,7 @@ pub const FORMAT_VERSION: u32 = 1;
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> SphError + '_ {
     move |source| SphError::Io {
         path: path.to_path_buf(),
-        source,
+        cause: source,
     }
 }
 
@@ -57,7 +57,7 @@ impl Series {
         let mut w = csv::Writer::from_writer(Vec::new());
         let map = |e: csv::Error| SphError::Io {
             path: PathBuf::from("series.csv"),
-            source: std::io::Error::other(e.to_string()),
+            cause: std::io::Error::other(e.to_string()),
         };
         w.write_record(&self.header).map_err(map)?;
         for r in &self.rows {
@@ -66,7 +66,7 @@ impl Series {
         }
         w.into_inner().map_err(|e| SphError::Io {
             path: PathBuf::from("series.csv"),
-            source: std::io::Error::other(e.to_string()),
+            cause: std::io::Error::other(e.to_string()),
         })
     }
 }

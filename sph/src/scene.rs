@@ -380,7 +380,7 @@ impl Scene {
     pub fn read(path: &Path) -> Result<Self, SphError> {
         let text = std::fs::read_to_string(path).map_err(|source| SphError::Io {
             path: path.to_path_buf(),
-            source,
+            cause: source,
         })?;
         let mut s = Self::parse(&text, &path.display().to_string())?;
         // Relative table paths are relative to the scene file.
