@@ -915,7 +915,7 @@ impl Simulation {
         }
         // The derived constants must be the ones the parameters give.
         match Material::new(self.material.params.clone()) {
-            Ok(m) if format!("{m:?}") == format!("{:?}", self.material) => {}
+            Ok(m) if m == self.material => {}
             Ok(_) => {
                 return Err("the material's derived constants differ from its parameters".into());
             }

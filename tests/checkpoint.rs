@@ -296,6 +296,18 @@ fn err_text(r: Result<dustcal::output::Summary, RunError>) -> String {
     }
 }
 
+/// Runs `scene` into `dir` until it is interrupted at step 100; returns the checkpoint's
+/// path and bytes.
+fn interrupt_at_step_100(scene: &Scene, dir: &Path) -> (PathBuf, Vec<u8>) {
+    assert!(matches!(
+        run_scene_with(scene, dir, &opts(Resume::Refuse, Some(100))),
+        Err(RunError::Interrupted { step: 100, .. })
+    ));
+    let path = dir.join(checkpoint::FILE_NAME);
+    let good = std::fs::read(&path).unwrap();
+    (path, good)
+}
+
 /// Rewrites the JSON header line of a checkpoint with `f`.
 fn edit_header(path: &Path, f: impl FnOnce(&mut Value)) {
     let data = std::fs::read(path).unwrap();
@@ -327,12 +339,7 @@ steps = 400
     // No checkpoint yet: --resume says there is nothing to resume.
     let e = err_text(run_scene_with(&scene, &dir, &opts(Resume::Require, None)));
     assert!(e.contains("no checkpoint to resume"), "{e}");
-    assert!(matches!(
-        run_scene_with(&scene, &dir, &opts(Resume::Refuse, Some(100))),
-        Err(RunError::Interrupted { step: 100, .. })
-    ));
-    let path = dir.join(checkpoint::FILE_NAME);
-    let good = std::fs::read(&path).unwrap();
+    let (path, good) = interrupt_at_step_100(&scene, &dir);
     // A plain run does not overwrite the unfinished run's checkpoint.
     let e = err_text(run_scene_with(&scene, &dir, &opts(Resume::Refuse, None)));
     assert!(e.contains("--resume") && e.contains("--fresh"), "{e}");
@@ -419,12 +426,7 @@ initial_speed_cm_s = 2.0
 "#;
     let scene = Scene::parse(text, Path::new("payload-edits")).unwrap();
     let dir = tmp("payload-edits");
-    assert!(matches!(
-        run_scene_with(&scene, &dir, &opts(Resume::Refuse, Some(100))),
-        Err(RunError::Interrupted { step: 100, .. })
-    ));
-    let path = dir.join(checkpoint::FILE_NAME);
-    let good = std::fs::read(&path).unwrap();
+    let (path, good) = interrupt_at_step_100(&scene, &dir);
     let header_end = {
         let a = good.iter().position(|&b| b == b'\n').unwrap() + 1;
         a + good[a..].iter().position(|&b| b == b'\n').unwrap() + 1

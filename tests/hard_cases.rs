@@ -922,18 +922,24 @@ enum Overtake {
     Detected { step: usize, message: String },
 }
 
+/// One silicate grain 0.05 r above a floor (normal +y), the grain moving down at
+/// `grain_speed` and the floor up at `wall_speed` [cm/s], with the ledger on.
+fn grain_over_floor(wall_speed: f64, grain_speed: f64) -> Simulation {
+    let m = Material::silicate();
+    let mut s = Sample::at_rest(m.params.clone(), vec![V3::zeros()], Provenance::default());
+    s.velocities[0] = V3::new(0.0, -grain_speed, 0.0);
+    let mut sim = Simulation::new(m.clone(), ledger_effects(), default_dt(&m), &s).unwrap();
+    let mut w = Wall::new("floor", V3::new(0.0, -1.05 * m.radius, 0.0), V3::y()).unwrap();
+    w.velocity = V3::new(0.0, wall_speed, 0.0);
+    sim.set_walls(vec![w]).unwrap();
+    sim
+}
+
 /// A grain at rest 0.05 r in front of a wall moving at `wall_speed` toward it (or the
 /// grain moving at `grain_speed` toward a resting wall). Every Ok step the grain centre
 /// must be in front of the plane; otherwise the step must fail with "behind wall".
 fn overtake(wall_speed: f64, grain_speed: f64, steps: usize) -> Overtake {
-    let m = Material::silicate();
-    let r = m.radius;
-    let mut s = Sample::at_rest(m.params.clone(), vec![V3::zeros()], Provenance::default());
-    s.velocities[0] = V3::new(0.0, -grain_speed, 0.0);
-    let mut sim = Simulation::new(m.clone(), ledger_effects(), default_dt(&m), &s).unwrap();
-    let mut w = Wall::new("floor", V3::new(0.0, -1.05 * r, 0.0), V3::y()).unwrap();
-    w.velocity = V3::new(0.0, wall_speed, 0.0);
-    sim.set_walls(vec![w]).unwrap();
+    let mut sim = grain_over_floor(wall_speed, grain_speed);
     for k in 0..steps {
         match sim.step() {
             Ok(()) => {
@@ -942,7 +948,7 @@ fn overtake(wall_speed: f64, grain_speed: f64, steps: usize) -> Overtake {
                 assert!(
                     d > 0.0,
                     "wall {wall_speed} cm/s, grain {grain_speed} cm/s: step {k}: the grain is {:.3} r behind the wall and no error was raised",
-                    -d / r
+                    -d / sim.material.radius
                 );
             }
             Err(RunError::Unstable { message, .. }) => {
@@ -1006,13 +1012,7 @@ fn restitution_against_a_resting_wall_is_frame_independent_and_booked() {
             panic!("wall at {v:e} cm/s: detected")
         };
         // The grain into a resting wall, with the ledger read at the end.
-        let mut s = Sample::at_rest(m.params.clone(), vec![V3::zeros()], Provenance::default());
-        s.velocities[0] = V3::new(0.0, -v, 0.0);
-        let mut sim = Simulation::new(m.clone(), ledger_effects(), default_dt(&m), &s).unwrap();
-        sim.set_walls(vec![
-            Wall::new("floor", V3::new(0.0, -1.05 * r, 0.0), V3::y()).unwrap(),
-        ])
-        .unwrap();
+        let mut sim = grain_over_floor(0.0, v);
         for _ in 0..steps {
             sim.step().unwrap();
         }

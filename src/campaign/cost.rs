@@ -4,6 +4,7 @@
 //! need; the requests add a margin.
 
 use crate::generate::GeneratorSpec;
+use crate::generate::rbd::deposit_grains;
 use crate::material::{CM_PER_UM, Material};
 use crate::scene::{Experiment, Scene};
 
@@ -11,54 +12,32 @@ use crate::scene::{Experiment, Scene};
 /// on the quick sweeps (`reports/quick`: 2.9–3.3·10⁶ on 700–3 300-grain cakes).
 pub const DEFAULT_RATE: f64 = 3.0e6;
 
+/// Grain radius [µm].
+fn radius_um(m: &Material) -> f64 {
+    m.radius / CM_PER_UM
+}
+
 /// Volume of one grain [µm³].
 fn grain_volume_um3(m: &Material) -> f64 {
-    let r = m.radius / CM_PER_UM;
+    let r = radius_um(m);
     4.0 / 3.0 * std::f64::consts::PI * r * r * r
 }
 
 /// The expected grains and the grain-steps of a sample build (static compaction moves walls).
 fn sample(g: &GeneratorSpec, m: &Material, phi_label: f64, dt: f64) -> (f64, f64) {
     let vp = grain_volume_um3(m);
+    let built = built_grains(g, m);
     match g {
+        // A slice keeps what lies inside it: RBD at its bulk φ, BAM at the φ label.
         GeneratorSpec::Rbd {
-            particles,
-            slice_um,
-            footprint_x_um,
-            footprint_z_um,
-            height_um,
-            ..
-        } => {
-            let n = particles.map(|n| n as f64).unwrap_or_else(|| {
-                // An RBD deposit is φ ≈ 0.15 over its footprint and height.
-                0.15 * footprint_x_um * footprint_z_um * height_um.unwrap_or(10.0) / vp
-            });
-            let n = match slice_um {
-                Some(s) => n.min(0.15 * s[0] * s[1] * s[2] / vp),
-                None => n,
-            };
-            (n, 0.0)
-        }
+            slice_um: Some(s), ..
+        } => (
+            built.min(deposit_grains(radius_um(m), s[0], s[1], s[2])),
+            0.0,
+        ),
         GeneratorSpec::Bam {
-            particles,
-            slice_um,
-            ..
-        } => match slice_um {
-            Some(s) => (
-                (phi_label * s[0] * s[1] * s[2] / vp).min(*particles as f64),
-                0.0,
-            ),
-            None => (*particles as f64, 0.0),
-        },
-        GeneratorSpec::Lattice {
-            size_um,
-            occupancy,
-            target_phi,
-            ..
-        } => {
-            let phi = target_phi.unwrap_or(0.74 * occupancy.unwrap_or(1.0));
-            (phi * size_um[0] * size_um[1] * size_um[2] / vp, 0.0)
-        }
+            slice_um: Some(s), ..
+        } => ((phi_label * s[0] * s[1] * s[2] / vp).min(built), 0.0),
         GeneratorSpec::Compaction(c) => {
             let (n, _) = sample(&c.base, m, 0.15, dt);
             // The walls close from φ ≈ 0.15 to the last target: each travels about a third
@@ -70,15 +49,14 @@ fn sample(g: &GeneratorSpec, m: &Material, phi_label: f64, dt: f64) -> (f64, f64
             (n, n * steps)
         }
         GeneratorSpec::Relax(r) => sample(&r.base, m, phi_label, dt),
-        GeneratorSpec::Import { .. } | GeneratorSpec::Load { .. } => (1000.0, 0.0),
+        _ => (built, 0.0),
     }
 }
 
-/// The grains a sample build holds before any slice: RBD at its bulk φ ≈ 0.15 over the
-/// footprint and height, BAM its particle count, a lattice its sites at the occupancy.
-/// What the build's memory and time scale with.
+/// The grains a sample build holds before any slice: RBD at its bulk φ over the footprint
+/// and height, BAM its particle count, a lattice its sites at the occupancy. What the
+/// build's memory and time scale with.
 pub fn built_grains(g: &GeneratorSpec, m: &Material) -> f64 {
-    let vp = grain_volume_um3(m);
     match g {
         GeneratorSpec::Rbd {
             particles,
@@ -87,7 +65,12 @@ pub fn built_grains(g: &GeneratorSpec, m: &Material) -> f64 {
             height_um,
             ..
         } => particles.map(|n| n as f64).unwrap_or_else(|| {
-            0.15 * footprint_x_um * footprint_z_um * height_um.unwrap_or(10.0) / vp
+            deposit_grains(
+                radius_um(m),
+                *footprint_x_um,
+                *footprint_z_um,
+                height_um.unwrap_or(10.0),
+            )
         }),
         GeneratorSpec::Bam { particles, .. } => *particles as f64,
         GeneratorSpec::Lattice {
@@ -97,7 +80,7 @@ pub fn built_grains(g: &GeneratorSpec, m: &Material) -> f64 {
             ..
         } => {
             let phi = target_phi.unwrap_or(0.74 * occupancy.unwrap_or(1.0));
-            phi * size_um[0] * size_um[1] * size_um[2] / vp
+            phi * size_um[0] * size_um[1] * size_um[2] / grain_volume_um3(m)
         }
         GeneratorSpec::Compaction(c) => built_grains(&c.base, m),
         GeneratorSpec::Relax(r) => built_grains(&r.base, m),
@@ -111,7 +94,7 @@ pub fn estimate(scene: &Scene, phi_label: f64) -> (f64, f64, f64) {
         return (0.0, 0.0, 200.0);
     };
     let dt = scene.integrator.dt_fraction * m.sliding_period;
-    let r_um = m.radius / CM_PER_UM;
+    let r_um = radius_um(&m);
     let (n, build) = scene
         .sample
         .as_ref()

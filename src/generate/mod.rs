@@ -199,11 +199,12 @@ impl GeneratorSpec {
                     (Some(n), None) => check_count("particles", *n)?,
                     (None, Some(h)) => {
                         check_positive("height_um", *h, "give the deposit height in µm")?;
-                        // RBD's bulk φ ≈ 0.15: the grains the deposit will hold.
-                        let expected = 0.15 * footprint_x_um * footprint_z_um * h
-                            / (4.0 / 3.0
-                                * std::f64::consts::PI
-                                * material.params.radius_um.powi(3));
+                        let expected = rbd::deposit_grains(
+                            material.params.radius_um,
+                            *footprint_x_um,
+                            *footprint_z_um,
+                            *h,
+                        );
                         if expected.is_nan() || expected > MAX_PARTICLES as f64 {
                             return Err(InputError::invalid(
                                 "sample.height_um",

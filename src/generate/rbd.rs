@@ -20,6 +20,16 @@ use crate::sample::{Provenance, Sample};
 /// Largest φ random thinning accepts as a target: RBD itself reaches only ≈ 0.15.
 pub const RBD_MAX_TARGET_PHI: f64 = 0.15;
 
+/// Bulk filling factor of an RBD deposit, φ ≈ 0.15 ([P] §2.1) [-].
+pub const RBD_BULK_PHI: f64 = 0.15;
+
+/// The grains an RBD deposit holds at its bulk φ over a footprint `x_um` × `z_um` and a
+/// height `h_um` (or any cuboid of these edges) [-], for grains of radius `radius_um`.
+pub fn deposit_grains(radius_um: f64, x_um: f64, z_um: f64, h_um: f64) -> f64 {
+    let grain_um3 = 4.0 / 3.0 * std::f64::consts::PI * radius_um * radius_um * radius_um;
+    RBD_BULK_PHI * x_um * z_um * h_um / grain_um3
+}
+
 /// How many grains to deposit.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
