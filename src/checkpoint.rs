@@ -34,7 +34,8 @@ pub const FILE_NAME: &str = "checkpoint.dcc";
 /// whenever a serialised type changes (the build fingerprint catches the other cases).
 /// 3: the payload is a stage, the sample build (`method = "compaction"`) or the experiment.
 /// 4: the pair list keeps only its far pairs' j sides (`chunk_far`, `far_force`, …).
-pub const FORMAT_VERSION: u32 = 4;
+/// 5: the experiment stage carries the trajectory being written (`[output] trajectory_every`).
+pub const FORMAT_VERSION: u32 = 5;
 /// Kind of the payload of a grain (DEM) run.
 pub const KIND_GRAIN_RUN: &str = "grain-run";
 pub use dustcal_persist::{DEFAULT_EVERY_SECONDS, Policy};

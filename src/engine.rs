@@ -1102,6 +1102,19 @@ impl Simulation {
         c
     }
 
+    /// The active pair contacts as grain index pairs (i < j), sorted.
+    pub fn bonds(&self) -> Vec<[u32; 2]> {
+        let mut b: Vec<[u32; 2]> = (0..self.pairs.ij.len())
+            .filter(|&k| self.pairs.active[k])
+            .map(|k| {
+                let [i, j] = self.pairs.ij[k];
+                [i.min(j), i.max(j)]
+            })
+            .collect();
+        b.sort_unstable();
+        b
+    }
+
     /// The current state as a sample (forces and torques included, so it resumes exactly).
     pub fn to_sample(&self, provenance: crate::sample::Provenance) -> Sample {
         Sample {

@@ -20,7 +20,7 @@ struct Cli {
 enum Command {
     /// Run a scene: writes DIR/series.csv and DIR/summary.json.
     #[command(
-        after_help = "Examples:\n  dustcal run scenes/cluster-ledger.toml --out out/ledger        # 64 grains, energy ledger, seconds\n  dustcal run scenes/tensile-quick.toml --out out/tensile\n  dustcal run scenes/tensile-quick.toml --out out/tensile --resume   # after Ctrl-C"
+        after_help = "Examples:\n  dustcal run scenes/cluster-ledger.toml --out out/ledger        # 64 grains, energy ledger, seconds\n  dustcal run scenes/tensile-quick.toml --out out/tensile --threads 2\n  dustcal run scenes/tensile-quick.toml --out out/tensile --resume   # after Ctrl-C"
     )]
     Run {
         /// The scene file (TOML), e.g. scenes/cluster-ledger.toml.
@@ -31,6 +31,9 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Worker threads (default: one per core; results are identical for any count).
+        #[arg(long)]
+        threads: Option<usize>,
         #[command(flatten)]
         ckpt: CheckpointArgs,
         #[command(flatten)]
@@ -50,6 +53,9 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Worker threads (default: one per core; results are identical for any count).
+        #[arg(long)]
+        threads: Option<usize>,
         #[command(flatten)]
         ckpt: CheckpointArgs,
         #[command(flatten)]
@@ -380,6 +386,7 @@ fn main() -> ExitCode {
             scene,
             out,
             quiet,
+            threads,
             ckpt,
             resume,
         }
@@ -387,6 +394,7 @@ fn main() -> ExitCode {
             scene,
             out,
             quiet,
+            threads,
             ckpt,
             resume,
         } => {
@@ -396,7 +404,16 @@ fn main() -> ExitCode {
                 resume: resume.mode(),
                 allow_other_build: resume.allow_other_build,
             };
-            run(&scene, &out, &opts, generate_only)
+            match threads {
+                None => run(&scene, &out, &opts, generate_only),
+                Some(0) => Err(anyhow::anyhow!(
+                    "--threads: must be at least 1 (leave it out for one thread per core)"
+                )),
+                Some(n) => match dustcal::parallel::pool_of(n, "--threads") {
+                    Ok(pool) => pool.install(|| run(&scene, &out, &opts, generate_only)),
+                    Err(e) => Err(e.into()),
+                },
+            }
         }
         Command::Sweep(SweepCommand {
             sub: None,
@@ -726,8 +743,18 @@ fn plan_calibration(
         .collect();
     let m = dustcal::campaign::plan(&sweeps, campaign, &batch.options())?;
     print_plan(&m, campaign);
+    // The φ–n_c map and the picture runs are not batch tasks: that last calibrate runs them
+    // where it runs (the pictures are two small grain runs).
+    let pictures = match &p.pictures {
+        Some(pc) => format!(
+            ", pictures ({} run{} into OUT/pictures)",
+            pc.runs().len(),
+            if pc.runs().len() == 1 { "" } else { "s" }
+        ),
+        None => String::new(),
+    };
     println!(
-        "  afterwards: copy each CAMPAIGN/<sweep> to OUT/sweeps/<sweep> and run `dustcal calibrate --profile {profile} --out OUT` for the fits, table, SPH and report"
+        "  afterwards: copy each CAMPAIGN/<sweep> to OUT/sweeps/<sweep> and run `dustcal calibrate --profile {profile} --out OUT` for the fits, table, SPH{pictures} and report"
     );
     Ok(())
 }

@@ -1,5 +1,5 @@
-//! Run outputs: a time series (CSV with units in the header) and a summary (JSON),
-//! both written atomically so that an interrupted run never leaves a half-written file.
+//! Run outputs: a time series (plain CSV, units in the column names, a JSON sidecar saying
+//! what it is) and a summary (JSON), all written atomically so that an interrupted run never leaves a half-written file.
 
 use std::path::Path;
 
@@ -29,28 +29,54 @@ impl Series {
         self.rows.push(row);
     }
 
-    pub fn to_csv(&self, comment: &str) -> String {
-        let mut s = String::new();
-        for line in comment.lines() {
-            s.push_str("# ");
-            s.push_str(line);
-            s.push('\n');
+    /// The series with a `<name>_J` column appended for every `<name>_FcDc` column: the
+    /// same energy in J, `unit_j` [J] being F_c δ_c (energies in the ledger's natural unit
+    /// and in SI side by side).
+    pub fn with_joule_twins(&self, unit_j: f64) -> Series {
+        let twins: Vec<(usize, String)> = self
+            .columns
+            .iter()
+            .enumerate()
+            .filter_map(|(k, c)| {
+                let j = format!("{}_J", c.strip_suffix("_FcDc")?);
+                (!self.columns.contains(&j)).then_some((k, j))
+            })
+            .collect();
+        let mut out = self.clone();
+        out.columns.extend(twins.iter().map(|(_, j)| j.clone()));
+        for r in &mut out.rows {
+            let extra: Vec<f64> = twins.iter().map(|&(k, _)| r[k] * unit_j).collect();
+            r.extend(extra);
         }
-        s.push_str(&self.columns.join(","));
-        s.push('\n');
-        for r in &self.rows {
-            let cells: Vec<String> = r.iter().map(|v| format!("{v:e}")).collect();
-            s.push_str(&cells.join(","));
-            s.push('\n');
-        }
-        s
+        out
     }
 
+    /// The series as a table: header row, then one row per sample (integral values as
+    /// integers); `comment` goes to the sidecar's description.
+    pub fn to_table(&self, comment: &str) -> dustcal_persist::Table {
+        let mut t = dustcal_persist::Table::new(&self.columns);
+        for line in comment.lines() {
+            t.describe(line);
+        }
+        for r in &self.rows {
+            t.push(r.iter().map(|&v| dustcal_persist::number(v)).collect());
+        }
+        t
+    }
+
+    /// The CSV bytes (header row first, no comment lines).
+    pub fn to_csv(&self) -> Vec<u8> {
+        self.to_table("").to_csv().expect("CSV to memory")
+    }
+
+    /// Writes `path` (plain CSV) and its sidecar `<stem>.meta.json` with `comment`.
     pub fn write(&self, path: &Path, comment: &str) -> Result<(), RunError> {
-        write_atomic(path, self.to_csv(comment).as_bytes()).map_err(|e| RunError::Io {
-            path: path.to_path_buf(),
-            source: e,
-        })
+        self.to_table(comment)
+            .write(path)
+            .map_err(|e| RunError::Io {
+                path: path.to_path_buf(),
+                source: e,
+            })
     }
 }
 
@@ -74,5 +100,32 @@ impl Summary {
             path: path.to_path_buf(),
             source: e,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_fcdc_column_gets_a_joule_twin() {
+        let mut s = Series::new(&["time_s", "kinetic_FcDc", "contacts", "glue_work_FcDc"]);
+        s.push(vec![1.0, 2.0, 3.0, -4.0]);
+        let t = s.with_joule_twins(0.5);
+        assert_eq!(
+            t.columns,
+            [
+                "time_s",
+                "kinetic_FcDc",
+                "contacts",
+                "glue_work_FcDc",
+                "kinetic_J",
+                "glue_work_J"
+            ]
+        );
+        assert_eq!(t.rows[0], [1.0, 2.0, 3.0, -4.0, 1.0, -2.0]);
+        // Counts come out as integers.
+        let csv = String::from_utf8(t.to_csv()).unwrap();
+        assert_eq!(csv.lines().nth(1), Some("1,2,3,-4,1,-2"));
     }
 }

@@ -18,6 +18,7 @@ use crate::error::{InputError, RunError};
 use crate::experiment::{Cx, Driver, Outcome};
 use crate::generate::GeneratorSpec;
 use crate::generate::compaction::{CompactionSpec, Compactor, as_input};
+use crate::io::trajectory::Trajectory;
 use crate::material::{CM_PER_NM, J_PER_ERG, Material, N_PER_DYN};
 use crate::output::{Series, Summary};
 use crate::sample::{Provenance, Sample};
@@ -319,6 +320,8 @@ struct Exp {
     sim: Simulation,
     /// Provenance of the built sample as JSON (for `sample.dcs`).
     provenance: String,
+    /// The trajectory being written (`[output] trajectory_every`).
+    trajectory: Option<Trajectory>,
 }
 
 impl Exp {
@@ -340,11 +343,16 @@ impl Exp {
         let state = RunState::start(scene, &mut sim, wall)?;
         // The set-up's freed memory (growth, slicing, first lists) back to the OS.
         crate::heap::release_free_memory();
+        let trajectory = scene
+            .output
+            .trajectory_every
+            .map(|every| Trajectory::new(every, scene.output.bond_frames_every));
         Ok(Self {
             build_steps,
             state,
             sim,
             provenance,
+            trajectory,
         })
     }
 }
@@ -448,6 +456,11 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
                 ),
             )
         })?;
+        if let Stage::Experiment(e) = &stage
+            && let Some(t) = &e.trajectory
+        {
+            t.resume(out)?;
+        }
         ck.resumed(h.meta.step, h.meta.wall_seconds);
         eprintln!(
             "resuming {} from step {} (t = {:e} s)",
@@ -478,12 +491,19 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
                 b.advance(spec, &material, Some(&pb)).map_err(as_input)?
             }
             Stage::Experiment(e) => {
+                if let Some(t) = &mut e.trajectory {
+                    t.start(&e.sim, out)?;
+                }
                 let cx = Cx {
                     scene,
                     out,
                     wall_seconds: ck.wall_seconds(),
                 };
-                e.state.advance(&mut e.sim, &cx)?
+                let stepped = e.state.advance(&mut e.sim, &cx)?;
+                if stepped && let Some(t) = &mut e.trajectory {
+                    t.after_step(&e.sim, out)?;
+                }
+                stepped
             }
         };
         if !stepped {
@@ -542,8 +562,12 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
         state,
         sim,
         provenance,
+        mut trajectory,
         ..
     } = *exp;
+    if let Some(t) = &mut trajectory {
+        t.finish(&sim, out)?;
+    }
     let cx = Cx {
         scene,
         out,
@@ -551,6 +575,10 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
     };
     let o = state.finish(&sim, &cx)?;
     let mut summary = o.summary;
+    if let Some(t) = &trajectory {
+        summary.set("trajectory_frames", t.frames());
+        summary.set("bond_frames", t.bond_frames());
+    }
     if scene.output.write_sample {
         let provenance: Provenance = serde_json::from_str(&provenance).unwrap_or_default();
         write_sample_files(out, &sim.to_sample(provenance), &mut summary)?;
@@ -562,10 +590,12 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
         )?;
     }
     if !o.series.columns.is_empty() {
-        o.series.write(
+        // Energies in J beside the F_c δ_c columns of the ledger.
+        let unit_j = sim.material.energy_unit() * J_PER_ERG;
+        o.series.with_joule_twins(unit_j).write(
             &out.join("series.csv"),
             &format!(
-                "dustcal scene '{}'; units in the column names",
+                "dustcal scene '{}'; units in the column names; energies in J and in units of F_c delta_c = {unit_j:e} J (_FcDc)",
                 scene.scene.name
             ),
         )?;

@@ -50,6 +50,13 @@ pub struct Output {
     pub series_every: u64,
     /// Also write the final sample (`sample.dcs`) and an OVITO file (`sample.xyz`).
     pub write_sample: bool,
+    /// Write a frame of `trajectory.xyz` every this many steps (`2000`) or µm of wall
+    /// travel (`"0.2 um"`); none when absent. The first and last frame are always written.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trajectory_every: Option<TrajectoryEvery>,
+    /// With a trajectory: write the bond network (`bonds.xyz`) at every this many frames
+    /// (the first and last always); 0 = none.
+    pub bond_frames_every: u64,
 }
 
 impl Default for Output {
@@ -57,6 +64,52 @@ impl Default for Output {
         Self {
             series_every: 1000,
             write_sample: false,
+            trajectory_every: None,
+            bond_frames_every: 0,
+        }
+    }
+}
+
+/// How often a trajectory frame is written: every this many time steps, or every this
+/// much wall travel [µm] (the largest displacement of any wall since the first frame).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "TrajectoryEveryText", into = "TrajectoryEveryText")]
+pub enum TrajectoryEvery {
+    Steps(u64),
+    WallTravelUm(f64),
+}
+
+/// `trajectory_every` as written in the scene: an integer (steps) or `"<x> um"`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+enum TrajectoryEveryText {
+    Steps(u64),
+    Travel(String),
+}
+
+impl TryFrom<TrajectoryEveryText> for TrajectoryEvery {
+    type Error = String;
+    fn try_from(t: TrajectoryEveryText) -> Result<Self, String> {
+        const FIX: &str = "output.trajectory_every: give a number of steps (e.g. 2000) or of µm of wall travel (e.g. \"0.2 um\")";
+        match t {
+            TrajectoryEveryText::Steps(0) => Err(format!("{FIX}; 0 steps is not allowed")),
+            TrajectoryEveryText::Steps(n) => Ok(Self::Steps(n)),
+            TrajectoryEveryText::Travel(s) => {
+                let number = s.trim().strip_suffix("um").map(str::trim);
+                match number.and_then(|x| x.parse::<f64>().ok()) {
+                    Some(d) if d.is_finite() && d > 0.0 => Ok(Self::WallTravelUm(d)),
+                    _ => Err(format!("{FIX}; `{s}` is neither")),
+                }
+            }
+        }
+    }
+}
+
+impl From<TrajectoryEvery> for TrajectoryEveryText {
+    fn from(t: TrajectoryEvery) -> Self {
+        match t {
+            TrajectoryEvery::Steps(n) => Self::Steps(n),
+            TrajectoryEvery::WallTravelUm(d) => Self::Travel(format!("{d} um")),
         }
     }
 }
@@ -140,6 +193,12 @@ impl Scene {
             return Err(InputError::invalid(
                 "output.series_every",
                 "must be at least 1 step",
+            ));
+        }
+        if self.output.bond_frames_every > 0 && self.output.trajectory_every.is_none() {
+            return Err(InputError::invalid(
+                "output.bond_frames_every",
+                "writes bonds at trajectory frames: set output.trajectory_every as well, or remove it",
             ));
         }
         match &self.experiment {

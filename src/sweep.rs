@@ -6,11 +6,11 @@
 //! point. Format and choices: `docs/experiments.md`.
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
+use dustcal_persist::Table;
 use serde::Deserialize;
 use serde_json::Value;
 
@@ -663,6 +663,8 @@ pub fn run_sweeps(
             "sweeps_in_queue": jobs.len(),
             "threads": threads,
             "runs_in_flight_max": in_flight_max.load(Ordering::SeqCst),
+            "dustcal_version": env!("CARGO_PKG_VERSION"),
+            "build_fingerprint": crate::checkpoint::build_fingerprint(),
         });
         write_atomic(
             &j.out.join("sweep.json"),
@@ -732,27 +734,60 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
                 .and_then(|b| serde_json::from_slice(&b).ok())
         })
         .collect();
-    let head = format!(
-        "# dustcal sweep '{}' ({kind}), profile {}, dustcal {}\n# {}\n",
-        file.sweep.name,
-        file.sweep.profile.as_deref().unwrap_or("-"),
-        env!("CARGO_PKG_VERSION"),
-        file.sweep.description.replace('\n', " ")
-    );
+    // What every table of the sweep says of itself (its sidecar, `docs/outputs.md`).
+    let table = |columns: &[&str], what: &str| {
+        let mut t = Table::new(columns);
+        t.describe(format!(
+            "dustcal sweep '{}' ({kind}), profile {}",
+            file.sweep.name,
+            file.sweep.profile.as_deref().unwrap_or("-")
+        ));
+        t.describe(file.sweep.description.replace('\n', " "));
+        t.describe(what);
+        t.meta
+            .insert("sweep".into(), Value::from(file.sweep.name.clone()));
+        t.meta.insert("kind".into(), Value::from(kind));
+        t.meta.insert(
+            "profile".into(),
+            file.sweep.profile.clone().map_or(Value::Null, Value::from),
+        );
+        t.meta.insert(
+            "dustcal_version".into(),
+            Value::from(env!("CARGO_PKG_VERSION")),
+        );
+        t
+    };
     let mut written = Vec::new();
-    let mut write = |name: &str, text: String| -> Result<(), RunError> {
+    let mut write = |name: &str, t: Table| -> Result<(), RunError> {
         let p = out.join(name);
-        write_atomic(&p, text.as_bytes()).map_err(|e| RunError::Io {
+        t.write(&p).map_err(|e| RunError::Io {
             path: p.clone(),
             source: e,
         })?;
         written.push(p);
         Ok(())
     };
+    let cell = |v: f64| format!("{v}");
     // Per-run table.
-    let mut per = head.clone();
-    per.push_str("# one row per finished run; units: phi [-], n_c [-], strength_Pa [Pa], peak_displacement_um [µm], energies [J]\n");
-    per.push_str("method,variant,phi_target,seed,phi,n_c,strength_Pa,peak_displacement_um,plate_spread_rel,rupture_at_plate,contacts_broken,dissipated_total_J,grains,dir\n");
+    let mut per = table(
+        &[
+            "method",
+            "variant",
+            "phi_target",
+            "seed",
+            "phi",
+            "n_c",
+            "strength_Pa",
+            "peak_displacement_um",
+            "plate_spread_rel",
+            "rupture_at_plate",
+            "contacts_broken",
+            "dissipated_total_J",
+            "grains",
+            "dir",
+        ],
+        "one row per finished run: phi = bulk filling factor (2r inset; final box φ for compression), n_c = initial coordination number, strength_Pa = the run's strength, rupture_at_plate = 1 when the rupture sat at a plate",
+    );
     let skey = match kind {
         "tensile" => "tensile_strength_Pa",
         "shear" => "shear_strength_Pa",
@@ -765,24 +800,22 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
             } else {
                 num(s, "filling_factor")
             };
-            let _ = writeln!(
-                per,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                r.method,
-                r.variant,
-                r.phi_target,
-                r.seed,
-                phi,
-                num(s, "coordination_number"),
-                num(s, skey),
-                num(s, "peak_displacement_um"),
-                num(s, "plate_spread_rel"),
-                num(s, "rupture_at_plate"),
-                num(s, "contacts_broken"),
-                num(s, "dissipated_total_J"),
-                num(s, "particles"),
-                r.dir.display()
-            );
+            per.push(vec![
+                r.method.clone(),
+                r.variant.clone(),
+                cell(r.phi_target),
+                r.seed.to_string(),
+                cell(phi),
+                cell(num(s, "coordination_number")),
+                cell(num(s, skey)),
+                cell(num(s, "peak_displacement_um")),
+                cell(num(s, "plate_spread_rel")),
+                cell(num(s, "rupture_at_plate")),
+                cell(num(s, "contacts_broken")),
+                cell(num(s, "dissipated_total_J")),
+                cell(num(s, "particles")),
+                r.dir.display().to_string(),
+            ]);
         }
     }
     write("runs.csv", per)?;
@@ -813,10 +846,19 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
                 }
             }
         }
-        let mut t = head.clone();
-        t.push_str("# Σ(φ): top-wall pressure along the loading curve resampled on the φ grid (φ = φ_box); units: phi [-], n_c [-], strength_Pa [Pa], sigma_sph_Pa [Pa]\n");
-        t.push_str(
-            "method,variant,phi,phi_std,n_c,strength_Pa,strength_std_Pa,runs,sigma_sph_Pa\n",
+        let mut t = table(
+            &[
+                "method",
+                "variant",
+                "phi",
+                "phi_std",
+                "n_c",
+                "strength_Pa",
+                "strength_std_Pa",
+                "runs",
+                "sigma_sph_Pa",
+            ],
+            "Σ(φ): top-wall pressure along the loading curve resampled on the φ grid (φ = φ_box), mean over runs; *_std = sample standard deviation; sigma_sph_Pa = the SPH compressive law at that φ",
         );
         let mut rows: Vec<_> = groups.into_iter().collect();
         rows.sort_by(|a, b| {
@@ -828,11 +870,17 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
             let phi = f64::from_bits(phi);
             let (sm, ss, n) = mean_std(&vals.iter().map(|v| v.0).collect::<Vec<_>>());
             let (nm, _, _) = mean_std(&vals.iter().map(|v| v.1).collect::<Vec<_>>());
-            let _ = writeln!(
-                t,
-                "{method},{variant},{phi},0,{nm},{sm},{ss},{n},{}",
-                crate::experiment::compression::sigma_sph_pa(phi)
-            );
+            t.push(vec![
+                method,
+                variant,
+                cell(phi),
+                "0".into(),
+                cell(nm),
+                cell(sm),
+                cell(ss),
+                n.to_string(),
+                cell(crate::experiment::compression::sigma_sph_pa(phi)),
+            ]);
         }
         write("compression.csv", t)?;
         return Ok(written);
@@ -898,30 +946,74 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
             at_plate,
         ));
     }
-    let units = "# units: phi [-] (bulk φ, 2r inset), n_c [-] (initial), strength_Pa [Pa] (mean over runs of each run's peak), *_std = sample standard deviation, runs = count, peak_displacement_um [µm], plate_spread_rel [-] = |top−bottom|/mean of the plate peaks, rupture_at_plate_runs = runs whose rupture sat at a plate\n";
-    let mut t = head.clone();
-    t.push_str(units);
-    t.push_str("method,variant,phi_target,phi,phi_std,n_c,n_c_std,strength_Pa,strength_std_Pa,runs,peak_displacement_um,peak_displacement_std_um,plate_spread_rel,rupture_at_plate_runs\n");
+    let units = "phi = bulk filling factor (2r inset), n_c = initial coordination number, strength_Pa = mean over runs of each run's peak, *_std = sample standard deviation, runs = count, plate_spread_rel = |top − bottom| / mean of the plate peaks, rupture_at_plate_runs = runs whose rupture sat at a plate";
+    let mut t = table(
+        &[
+            "method",
+            "variant",
+            "phi_target",
+            "phi",
+            "phi_std",
+            "n_c",
+            "n_c_std",
+            "strength_Pa",
+            "strength_std_Pa",
+            "runs",
+            "peak_displacement_um",
+            "peak_displacement_std_um",
+            "plate_spread_rel",
+            "rupture_at_plate_runs",
+        ],
+        units,
+    );
     for r in &rows {
-        let _ = writeln!(
-            t,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            r.0, r.1, r.2, r.3, r.4, r.5, r.6, r.7, r.8, r.9, r.10, r.11, r.12, r.13
-        );
+        t.push(vec![
+            r.0.clone(),
+            r.1.clone(),
+            cell(r.2),
+            cell(r.3),
+            cell(r.4),
+            cell(r.5),
+            cell(r.6),
+            cell(r.7),
+            cell(r.8),
+            r.9.to_string(),
+            cell(r.10),
+            cell(r.11),
+            cell(r.12),
+            r.13.to_string(),
+        ]);
     }
     write(&format!("{kind}.csv"), t)?;
     // Strength against the initial coordination number ([P] Fig. 7), sorted by n_c per method/variant.
-    let mut v = head;
-    v.push_str(units);
-    v.push_str("method,variant,n_c,n_c_std,strength_Pa,strength_std_Pa,runs,phi,phi_std\n");
+    let mut v = table(
+        &[
+            "method",
+            "variant",
+            "n_c",
+            "n_c_std",
+            "strength_Pa",
+            "strength_std_Pa",
+            "runs",
+            "phi",
+            "phi_std",
+        ],
+        units,
+    );
     let mut by_nc = rows.clone();
     by_nc.sort_by(|a, b| (&a.0, &a.1).cmp(&(&b.0, &b.1)).then(a.5.total_cmp(&b.5)));
     for r in &by_nc {
-        let _ = writeln!(
-            v,
-            "{},{},{},{},{},{},{},{},{}",
-            r.0, r.1, r.5, r.6, r.7, r.8, r.9, r.3, r.4
-        );
+        v.push(vec![
+            r.0.clone(),
+            r.1.clone(),
+            cell(r.5),
+            cell(r.6),
+            cell(r.7),
+            cell(r.8),
+            r.9.to_string(),
+            cell(r.3),
+            cell(r.4),
+        ]);
     }
     write(&format!("{kind}_vs_nc.csv"), v)?;
     Ok(written)

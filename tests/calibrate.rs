@@ -178,3 +178,145 @@ fn bad_profiles_are_refused_with_the_field_named() {
     let e = Profile::find("no-such-profile").unwrap_err().to_string();
     assert!(e.contains("--profile") && e.contains("smoke"), "{e}");
 }
+
+const PICTURES: &str = "tests/data/calibrate/pictures.toml";
+
+#[test]
+fn the_pictures_stage_runs_its_two_runs_resumes_them_and_the_report_draws_them() {
+    let dir = tmp("pictures");
+    let mut o = opts(
+        &dir,
+        Policy {
+            stop_after_steps: Some(2_000),
+            ..Policy::default()
+        },
+    );
+    o.profile = PICTURES.into();
+    let r = calibrate(&o).expect("stops cleanly");
+    let Finish::Interrupted(msg) = r else {
+        panic!("every run stops after 2000 steps, so the calibration must stop: {r:?}")
+    };
+    assert!(msg.contains("stage pictures"), "{msg}");
+    for run in ["tensile", "shear"] {
+        let d = dir.join("pictures").join(run);
+        assert!(
+            d.join("checkpoint.dcc").exists(),
+            "{run} wrote its checkpoint"
+        );
+        assert!(!d.join("summary.json").exists());
+    }
+
+    o.checkpoint = Policy::default();
+    let r = calibrate(&o).expect("resumes");
+    assert!(matches!(r, Finish::Done { .. }), "{r:?}");
+    let names: Vec<String> = manifest(&dir)["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(names, ["fits", "table", "pictures", "report"]);
+    for run in ["tensile", "shear"] {
+        let d = dir.join("pictures").join(run);
+        let s: serde_json::Value = serde_json::from_str(&read(&d.join("summary.json"))).unwrap();
+        assert_eq!(s["experiment"], run);
+        assert_eq!(
+            s["trajectory_frames"], 2,
+            "the first and the last frame only"
+        );
+        assert!(!d.join("checkpoint.dcc").exists());
+    }
+    let report = read(&dir.join("REPORT.md"));
+    assert!(report.contains("](figures/grain-pictures.png)"), "{report}");
+    for ext in ["png", "svg", "csv"] {
+        assert!(dir.join(format!("figures/grain-pictures.{ext}")).exists());
+    }
+
+    // A finished stage rerun runs nothing.
+    calibrate(&o).expect("reruns");
+    let m = manifest(&dir);
+    let st = m["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "pictures")
+        .unwrap();
+    assert_eq!(st["note"], "2 already done, 0 ran");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn bad_pictures(table: &str) -> String {
+    let text = read(Path::new(PICTURES)).replace(
+        "[pictures]\ntensile = \"tests/data/calibrate/picture-tensile.toml\"\nshear = \"tests/data/calibrate/picture-shear.toml\"\n",
+        table,
+    );
+    assert!(text.contains(table), "the test edits the [pictures] table");
+    let p = std::env::temp_dir().join(format!("dustcal-bad-pictures-{}.toml", std::process::id()));
+    std::fs::write(&p, text).unwrap();
+    let e = match Profile::read(&p) {
+        Err(e) => e.to_string(),
+        Ok(_) => {
+            let out = tmp("bad-pictures");
+            let mut o = opts(&out, Policy::default());
+            o.profile = p.display().to_string();
+            let e = calibrate(&o).map(|_| ()).unwrap_err();
+            assert!(
+                !out.join("pictures").exists(),
+                "refused before anything ran"
+            );
+            let _ = std::fs::remove_dir_all(&out);
+            format!("{e:#}")
+        }
+    };
+    let _ = std::fs::remove_file(&p);
+    e
+}
+
+#[test]
+fn the_pictures_table_is_read_and_bad_ones_refused_with_the_field_named() {
+    let p = Profile::read(Path::new(PICTURES)).unwrap();
+    let pc = p.pictures.as_ref().expect("[pictures] is read");
+    assert_eq!(
+        pc.tensile.as_deref(),
+        Some(Path::new("tests/data/calibrate/picture-tensile.toml"))
+    );
+    assert_eq!(pc.runs().len(), 2);
+    assert_eq!(pc.expected_minutes, Some(0.1));
+    // The shipped profiles that draw pictures name the shipped scenes.
+    for name in ["smoke", "quick", "standard", "paper"] {
+        let p = Profile::find(name).unwrap();
+        let pc = p
+            .pictures
+            .unwrap_or_else(|| panic!("{name} has [pictures]"));
+        assert_eq!(
+            pc.shear.as_deref(),
+            Some(Path::new("scenes/picture-shear.toml")),
+            "{name}"
+        );
+    }
+
+    let e = bad_pictures(
+        "[pictures]\ntensile = \"scenes/picture-tensile.toml\"\nsheer = \"scenes/picture-shear.toml\"\n",
+    );
+    assert!(e.contains("unknown field") && e.contains("sheer"), "{e}");
+    let e = bad_pictures("[pictures]\n");
+    assert!(
+        e.contains("pictures") && e.contains("name a `tensile` or a `shear`"),
+        "{e}"
+    );
+    let e = bad_pictures("[pictures]\ntensile = \"tests/data/calibrate/picture-shear.toml\"\n");
+    assert!(
+        e.contains("pictures.tensile") && e.contains("is not a tensile experiment"),
+        "{e}"
+    );
+    let e = bad_pictures("[pictures]\ntensile = \"tests/scenes/tensile-ckpt.toml\"\n");
+    assert!(
+        e.contains("pictures.tensile") && e.contains("writes no trajectory"),
+        "{e}"
+    );
+    let e = bad_pictures("[pictures]\nshear = \"tests/scenes/no-such-scene.toml\"\n");
+    assert!(
+        e.contains("pictures.shear") && e.contains("no-such-scene"),
+        "{e}"
+    );
+}

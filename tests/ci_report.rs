@@ -3,7 +3,9 @@
 //! shows is written, the fits behind the material table are finite with uncertainties, every
 //! measured T and S lies within a factor 2 of the paper's law for its cake type at its φ
 //! (Seizinger et al. 2013: T_BAM = 11.2 φ^1.88, T_SC = 13.4 φ^1.62, S = 21.7 φ^2.65 kPa), and
-//! the SPH comparison ran on this calibration's own material table.
+//! the SPH comparison ran on this calibration's own material table; every CSV it wrote reads
+//! as pandas reads it (header row first, no comment lines, every row as wide as the header)
+//! and agrees with its sidecar.
 
 use std::path::{Path, PathBuf};
 
@@ -110,5 +112,76 @@ fn ci_report_has_its_figures_fits_strengths_and_sph_comparison() {
             own.as_path(),
             "model {m} read {src}, not this calibration's table"
         );
+    }
+}
+
+/// Every CSV of the calibration, read with the `csv` crate as `pandas.read_csv` reads a file
+/// with no options: the first line is the header (no `#` line anywhere), every record has
+/// the header's width, and the sidecar `<stem>.meta.json` (where there is one) names the
+/// same columns and row count.
+#[test]
+#[ignore = "checks the ci profile's outputs; .ci/run runs it after `dustcal calibrate --profile ci`"]
+fn every_csv_reads_with_no_options_and_matches_its_sidecar() {
+    fn csvs(d: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                csvs(&p, out);
+            } else if p.extension().is_some_and(|x| x == "csv") {
+                out.push(p);
+            }
+        }
+    }
+    let mut files = Vec::new();
+    csvs(&dir(), &mut files);
+    let mut kinds = std::collections::BTreeSet::new();
+    for p in &files {
+        let text = std::fs::read_to_string(p).unwrap();
+        assert!(
+            !text.lines().any(|l| l.starts_with('#')),
+            "{}: a comment line",
+            p.display()
+        );
+        let mut r = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .from_reader(text.as_bytes());
+        let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+        assert!(
+            header.iter().all(|h| !h.is_empty() && !h.contains('[')),
+            "{}: header {header:?}",
+            p.display()
+        );
+        let rows = r
+            .records()
+            .map(|rec| {
+                let rec = rec.unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                assert_eq!(rec.len(), header.len(), "{}", p.display());
+            })
+            .count();
+        let side = dustcal_persist::sidecar_path(p);
+        if side.exists() {
+            let m = json(&side);
+            let names: Vec<&str> = m["columns"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|c| c["name"].as_str().unwrap())
+                .collect();
+            assert_eq!(names, header, "{}", side.display());
+            assert_eq!(m["rows"].as_u64(), Some(rows as u64), "{}", side.display());
+        }
+        kinds.insert(p.file_name().unwrap().to_string_lossy().to_string());
+    }
+    for must in [
+        "runs.csv",
+        "tensile.csv",
+        "shear.csv",
+        "compression.csv",
+        "material.csv",
+        "phi_nc.csv",
+        "fits.csv",
+        "comparison.csv",
+    ] {
+        assert!(kinds.contains(must), "no {must} among {kinds:?}");
     }
 }

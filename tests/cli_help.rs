@@ -70,3 +70,47 @@ fn a_missing_file_is_reported_once() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `run --threads N` runs on N worker threads (the summary says how many), and the same
+/// bits come out as on the default pool; `--threads 0` is refused naming the flag.
+#[test]
+fn run_takes_a_thread_count() {
+    let dir = std::env::temp_dir().join(format!("dustcal-cli-threads-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cluster-ledger.toml");
+    let mut summaries = Vec::new();
+    for (n, sub) in [("1", "one"), ("2", "two")] {
+        let out = dir.join(sub);
+        dustcal(&[
+            "run",
+            scene,
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--threads",
+            n,
+        ]);
+        let s: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(s["threads"].as_u64(), Some(n.parse().unwrap()));
+        summaries.push(s);
+    }
+    for key in ["ledger_error_rel", "final_kinetic_energy_J", "contacts"] {
+        assert_eq!(summaries[0][key], summaries[1][key], "{key}");
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_dustcal"))
+        .args([
+            "run",
+            scene,
+            "--out",
+            dir.join("zero").to_str().unwrap(),
+            "--threads",
+            "0",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--threads"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

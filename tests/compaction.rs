@@ -138,8 +138,13 @@ fn compaction_is_deterministic_and_writes_its_targets() {
     assert_eq!(bits(&f), bits(&a));
     assert!(dir.join("c_phi0.180.dcs").exists());
     let csv = std::fs::read_to_string(dir.join("c_targets.csv")).unwrap();
-    assert!(csv.contains("target_phi [-]") && csv.contains("max_wall_pressure [Pa]"));
-    assert_eq!(csv.lines().count(), 4);
+    assert!(csv.starts_with("target_phi,") && csv.contains(",max_wall_pressure_Pa,"));
+    assert_eq!(
+        csv.lines().count(),
+        3,
+        "header and two targets, no comment lines"
+    );
+    assert!(dir.join("c_targets.meta.json").exists(), "the sidecar");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -474,7 +474,12 @@ fn sweep_writes_a_csv_with_units() {
     let rows = generate::phi_nc_sweep(&m, &cfg, Some(&path), None).unwrap();
     assert_eq!(rows.len(), 3);
     let text = std::fs::read_to_string(&path).unwrap();
-    assert!(text.contains("phi_bulk [-]") && text.lines().count() == 5);
+    assert!(text.starts_with("method,variant,m1,m2,") && text.contains(",phi_bulk,"));
+    assert_eq!(
+        text.lines().count(),
+        4,
+        "header and three rows, no comment lines"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -491,8 +496,8 @@ fn phi_nc_file_runs_and_rejects_typos() {
     let out = dir.join("out");
     generate::run_phi_nc(&file, &out, true).unwrap();
     let csv = std::fs::read_to_string(out.join("phi_nc.csv")).unwrap();
-    assert!(csv.contains("n_c_bulk [-]"));
-    assert_eq!(csv.lines().count(), 2 + 6);
+    assert!(csv.contains(",n_c_bulk,"));
+    assert_eq!(csv.lines().count(), 1 + 6);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["samples"], 6);

@@ -1,6 +1,6 @@
 //! `dustcal sph` checkpoints and the run-directory lock through the real binary
 //! (docs/checkpoints.md): an SPH run killed with SIGKILL mid-run and resumed gives the
-//! same `series.csv` bytes and `summary.json` values (the wall-clock key `runtime_s`
+//! same `series.csv` bytes and `summary.json` values (the wall-clock key `wall_seconds`
 //! excepted) as an uninterrupted run; Ctrl-C writes a checkpoint and exits with 130; a
 //! second process is refused an output directory while the first holds it, and gets it
 //! once the first is killed. The scene is `tests/scenes/sph-ckpt.toml` (≈ 2.5 s); the
@@ -24,7 +24,7 @@ fn scene_path() -> PathBuf {
 }
 
 /// The only summary key that measures wall-clock time.
-const WALL_CLOCK_KEYS: &[&str] = &["runtime_s"];
+const WALL_CLOCK_KEYS: &[&str] = &["wall_seconds"];
 
 /// How long a test waits for a run to write a checkpoint or take the lock.
 const WAIT_LIMIT: Duration = Duration::from_secs(60);
@@ -37,7 +37,7 @@ fn dustcal_sph(dir: &Path, extra: &[&str], threads: usize) -> Command {
     common::sph_run(&scene_path(), dir, extra, threads)
 }
 
-/// Same series bytes and summary values (`runtime_s` excepted); the run did steps and
+/// Same series bytes and summary values (`wall_seconds` excepted); the run did steps and
 /// removed its checkpoint.
 fn assert_same(a: &Finished, b: &Finished, what: &str, dir: &Path) {
     common::assert_same_run(a, b, WALL_CLOCK_KEYS, what, &dir.join(FILE_NAME));

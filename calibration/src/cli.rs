@@ -178,13 +178,18 @@ pub struct TableArgs {
     /// (alone: the whole table from that set).
     #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "seizinger2013")]
     pub published: Option<PublishedArg>,
-    /// Filling-factor grid: start:stop:step or a comma list.
-    #[arg(long, default_value = "0.12:0.58:0.01")]
-    pub phi_grid: String,
+    /// Filling-factor grid: start:stop:step or a comma list (default 0.12:0.58:0.01, cut to
+    /// the stated valid range of every published law the table uses).
+    #[arg(long)]
+    pub phi_grid: Option<String>,
+    /// Allow a --phi-grid beyond the stated valid range of a published law (the law is
+    /// extrapolated there; the table's notes say so).
+    #[arg(long)]
+    pub allow_extrapolation: bool,
     /// Profile name recorded in the provenance.
     #[arg(long)]
     pub profile: Option<String>,
-    /// Output file (.csv or .json).
+    /// Output file: .csv (with its sidecar <stem>.meta.json) or .json.
     #[arg(long)]
     pub out: PathBuf,
     /// Fit options (with --from-fits; --variant also filters raw tables).
@@ -313,9 +318,62 @@ pub fn run_fit(args: &FitArgs) -> Result<()> {
     Ok(())
 }
 
+/// The grid of `dustcal table`: `spec` as given, or the default cut to the valid range of
+/// every published law in `used`; a given grid beyond such a range is refused unless
+/// `allow_extrapolation`.
+fn published_grid(
+    spec: Option<&str>,
+    used: &[crate::laws::PublishedLaw],
+    allow_extrapolation: bool,
+) -> Result<Vec<f64>> {
+    const DEFAULT: &str = "0.12:0.58:0.01";
+    // Grid values from start + k·step carry rounding of ~1e-16.
+    const SLACK: f64 = 1e-9;
+    let lo = used
+        .iter()
+        .map(|l| l.valid_range().phi_min)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let hi = used
+        .iter()
+        .map(|l| l.valid_range().phi_max)
+        .fold(f64::INFINITY, f64::min);
+    let inside = |p: f64| p >= lo - SLACK && p <= hi + SLACK;
+    match spec {
+        None => {
+            let grid: Vec<f64> = parse_phi_grid(DEFAULT)?
+                .into_iter()
+                .filter(|&p| inside(p))
+                .collect();
+            if grid.is_empty() {
+                bail!(
+                    "the published laws' valid ranges do not overlap on the default grid {DEFAULT}: give --phi-grid and --allow-extrapolation"
+                );
+            }
+            Ok(grid)
+        }
+        Some(spec) => {
+            let grid = parse_phi_grid(spec)?;
+            if !allow_extrapolation && let Some(&p) = grid.iter().find(|&&p| !inside(p)) {
+                let names: Vec<String> = used
+                    .iter()
+                    .filter(|l| !l.valid_range().contains(p))
+                    .map(|l| {
+                        let r = l.valid_range();
+                        format!("{} (valid for phi {}..{})", l.name(), r.phi_min, r.phi_max)
+                    })
+                    .collect();
+                bail!(
+                    "--phi-grid {spec}: phi = {p} lies outside the stated range of {}; keep the grid inside, or pass --allow-extrapolation to extrapolate the law there",
+                    names.join(", ")
+                );
+            }
+            Ok(grid)
+        }
+    }
+}
+
 /// Run `dustcal table`.
 pub fn run_table(args: &TableArgs) -> Result<()> {
-    let grid = parse_phi_grid(&args.phi_grid)?;
     let opts = args.control.options()?;
     let inputs = [
         ("tensile", &args.tensile, args.tensile_model),
@@ -327,6 +385,13 @@ pub fn run_table(args: &TableArgs) -> Result<()> {
     }
     let published: PublishedSet = args.published.unwrap_or(PublishedArg::Seizinger2013).into();
     let laws = published.laws();
+    let used: Vec<_> = inputs
+        .iter()
+        .zip(laws)
+        .filter(|((_, p, _), _)| p.is_none())
+        .map(|(_, l)| l)
+        .collect();
+    let grid = published_grid(args.phi_grid.as_deref(), &used, args.allow_extrapolation)?;
     // Read and (optionally) fit every input first; ColumnSource borrows them.
     let mut tables = Vec::new();
     let mut fits = Vec::new();
@@ -372,8 +437,17 @@ pub fn run_table(args: &TableArgs) -> Result<()> {
     for n in &table.provenance.notes {
         println!("  note: {n}");
     }
+    let sidecar = if args
+        .out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+    {
+        format!(" and {}", crate::table::sidecar_path(&args.out).display())
+    } else {
+        String::new()
+    };
     println!(
-        "wrote {} ({} rows, phi {} .. {})",
+        "wrote {}{sidecar} ({} rows, phi {} .. {})",
         args.out.display(),
         grid.len(),
         grid[0],

@@ -1,14 +1,18 @@
 //! Material tables for the SPH solver: tensile, shear and compressive strength
-//! with 1σ uncertainties on a φ grid, plus provenance. Stored as versioned CSV
-//! (comment header with units and the provenance as one JSON line) or JSON,
-//! always written atomically (temporary file in the same directory, fsync,
-//! rename, directory fsync).
+//! with 1σ uncertainties on a φ grid, plus provenance. Stored as a plain CSV (the
+//! header row first, no comment lines: `pandas.read_csv` reads it with no options)
+//! with a JSON sidecar `<stem>.meta.json` beside it (format version, units,
+//! interpolation rule, where each column came from, the provenance), or as one JSON
+//! file. Always written atomically (temporary file in the same directory, fsync,
+//! rename, directory fsync). Format version 1 (CSV with a `#` comment header holding
+//! the provenance, JSON with `_pa` keys) is still read.
 
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
 
 use crate::data::{CommentFreeCsv, StrengthTable};
 use crate::error::{CalibrationError, CellError, Result};
@@ -16,9 +20,14 @@ use crate::fit::FitResult;
 use crate::interp;
 use crate::laws::PublishedLaw;
 
-/// Current material-table format version.
-pub const FORMAT_VERSION: u32 = 1;
-/// First comment line of a CSV material table (followed by `format_version=N`).
+/// Current material-table format version: plain CSV with a JSON sidecar, JSON keys
+/// with the unit suffix `_Pa`.
+pub const FORMAT_VERSION: u32 = 2;
+/// Oldest format version still read: CSV with a `#` comment header (the provenance on
+/// one `# provenance_json:` line), JSON keys ending in `_pa`.
+pub const OLDEST_FORMAT_VERSION: u32 = 1;
+/// First comment line of a format-1 CSV material table (followed by
+/// `format_version=1`). Format 2 writes no comment lines.
 pub const CSV_MAGIC: &str = "# dustcal material table";
 /// CSV column names, in file order (φ dimensionless, the rest in Pa).
 pub const CSV_COLUMNS: [&str; 7] = [
@@ -30,16 +39,23 @@ pub const CSV_COLUMNS: [&str; 7] = [
     "compressive_Pa",
     "compressive_std_Pa",
 ];
+/// How the SPH solver reads the table between rows (the sidecar's `interpolation`).
+pub const INTERPOLATION: &str =
+    "log-linear in strength between rows, exact at rows, clamped at the first/last row";
+/// Format 1: the comment line holding the provenance JSON.
 const PROVENANCE_PREFIX: &str = "# provenance_json: ";
 
 /// Strengths at one filling factor, all in Pa.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Strengths {
     /// Tensile strength T (Pa).
+    #[serde(rename = "tensile_Pa", alias = "tensile_pa")]
     pub tensile_pa: f64,
     /// Shear strength S (Pa).
+    #[serde(rename = "shear_Pa", alias = "shear_pa")]
     pub shear_pa: f64,
     /// Compressive strength Σ (Pa).
+    #[serde(rename = "compressive_Pa", alias = "compressive_pa")]
     pub compressive_pa: f64,
 }
 
@@ -137,24 +153,32 @@ pub struct Provenance {
     pub notes: Vec<String>,
 }
 
-/// A material table on a φ grid.
+/// A material table on a φ grid. The JSON form is this struct serialised, with the
+/// keys of [`CSV_COLUMNS`] (`tensile_Pa`, `tensile_std_Pa`, …); the lower-case `_pa`
+/// keys of format 1 are read too.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MaterialTable {
-    /// Format version ([`FORMAT_VERSION`]).
+    /// Format version: [`FORMAT_VERSION`] in memory (reading an older file upgrades it).
     pub format_version: u32,
     /// Filling factors (dimensionless), strictly increasing, in (0, 1).
     pub phi: Vec<f64>,
     /// Tensile strength (Pa).
+    #[serde(rename = "tensile_Pa", alias = "tensile_pa")]
     pub tensile_pa: Vec<f64>,
     /// Shear strength (Pa).
+    #[serde(rename = "shear_Pa", alias = "shear_pa")]
     pub shear_pa: Vec<f64>,
     /// Compressive strength (Pa).
+    #[serde(rename = "compressive_Pa", alias = "compressive_pa")]
     pub compressive_pa: Vec<f64>,
     /// 1σ uncertainty of the mean tensile strength (Pa; 0 = unknown).
+    #[serde(rename = "tensile_std_Pa", alias = "tensile_std_pa")]
     pub tensile_std_pa: Vec<f64>,
     /// 1σ uncertainty of the mean shear strength (Pa; 0 = unknown).
+    #[serde(rename = "shear_std_Pa", alias = "shear_std_pa")]
     pub shear_std_pa: Vec<f64>,
     /// 1σ uncertainty of the mean compressive strength (Pa; 0 = unknown).
+    #[serde(rename = "compressive_std_Pa", alias = "compressive_std_pa")]
     pub compressive_std_pa: Vec<f64>,
     /// Where the numbers came from.
     pub provenance: Provenance,
@@ -549,27 +573,57 @@ impl MaterialTable {
     }
 
     /// Read a material table; CSV or JSON chosen by the extension (`.csv`, `.json`).
+    ///
+    /// A CSV of format 2 takes its format version and provenance from the sidecar
+    /// `<stem>.meta.json` beside it ([`dustcal_persist::sidecar_path`]); without a
+    /// sidecar (a table made by hand or exported from pandas) it reads with an empty
+    /// provenance. A format-1 CSV (with its `#` comment header) ignores any sidecar.
+    /// The table comes back at [`FORMAT_VERSION`], whatever version the file had.
     pub fn read(path: &Path) -> Result<Self> {
         let file = path.display().to_string();
         let ext = extension(path)?;
         let text = fs::read_to_string(path).map_err(|e| CalibrationError::io(path, e))?;
         let table = match ext.as_str() {
-            "json" => serde_json::from_str::<Self>(&text).map_err(|e| CalibrationError::Json {
-                file: file.clone(),
-                message: e.to_string(),
-            })?,
-            _ => Self::parse_csv(&text, &file)?,
+            "json" => {
+                let mut t =
+                    serde_json::from_str::<Self>(&text).map_err(|e| CalibrationError::Json {
+                        file: file.clone(),
+                        message: e.to_string(),
+                    })?;
+                if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&t.format_version) {
+                    return Err(unsupported_version(&file, t.format_version));
+                }
+                t.format_version = FORMAT_VERSION;
+                t
+            }
+            _ => {
+                let (mut t, commented) = Self::parse_csv_text(&text, &file)?;
+                if !commented && let Some(provenance) = read_sidecar(path)? {
+                    t.provenance = provenance;
+                }
+                t
+            }
         };
         table.validate(&file)?;
         Ok(table)
     }
 
-    /// Parse the CSV form (see [`Self::to_csv_string`]).
+    /// Parse the CSV form alone, without a sidecar: format 2 (header row first, see
+    /// [`Self::to_csv_string`]) with an empty provenance, or format 1 with the
+    /// provenance of its comment header. Columns are found by name (order free, extra
+    /// columns ignored); lines starting with `#` are skipped.
     pub fn parse_csv(text: &str, file: &str) -> Result<Self> {
+        Self::parse_csv_text(text, file).map(|(t, _)| t)
+    }
+
+    /// [`Self::parse_csv`], and whether the text had the format-1 comment header.
+    fn parse_csv_text(text: &str, file: &str) -> Result<(Self, bool)> {
         let mut version = None;
         let mut provenance = None;
+        let mut commented = false;
         for line in text.lines().filter(|l| l.trim_start().starts_with('#')) {
             if let Some(rest) = line.strip_prefix(CSV_MAGIC) {
+                commented = true;
                 version = rest
                     .trim()
                     .strip_prefix("format_version=")
@@ -583,9 +637,21 @@ impl MaterialTable {
                 })?);
             }
         }
-        let format_version = version.ok_or_else(|| {
-            bad_table(file, format!("first comment line `{CSV_MAGIC} format_version=N` is missing; is this a material table?"))
-        })?;
+        if commented {
+            match version {
+                Some(OLDEST_FORMAT_VERSION) => {}
+                Some(v) => return Err(unsupported_version(file, v)),
+                None => {
+                    return Err(bad_table(
+                        file,
+                        format!(
+                            "the comment line `{CSV_MAGIC}` lacks `format_version=1`; \
+                             remove the `#` lines to read the file as a plain CSV (format_version {FORMAT_VERSION})"
+                        ),
+                    ));
+                }
+            }
+        }
         let csv_text = CommentFreeCsv::new(text);
         let mut rdr = csv_text.reader();
         let csv_err = |e: csv::Error| CalibrationError::Csv {
@@ -598,11 +664,15 @@ impl MaterialTable {
             .iter()
             .map(|c| {
                 headers.iter().position(|h| h == *c).ok_or_else(|| {
-                    CalibrationError::MissingColumn {
-                        file: file.into(),
-                        column: (*c).into(),
-                        found: headers.iter().collect::<Vec<_>>().join(","),
-                    }
+                    bad_table(
+                        file,
+                        format!(
+                            "missing column `{c}` (header has: {}); a material table's first line is the header {}; \
+                             make one from strength tables with `dustcal table`",
+                            headers.iter().collect::<Vec<_>>().join(","),
+                            CSV_COLUMNS.join(",")
+                        ),
+                    )
                 })
             })
             .collect::<Result<_>>()?;
@@ -630,8 +700,8 @@ impl MaterialTable {
         let mut it = cols.into_iter();
         let mut next = || it.next().expect("7 columns");
         let (phi, t, ts, s, ss, c, cs) = (next(), next(), next(), next(), next(), next(), next());
-        Ok(Self {
-            format_version,
+        let table = Self {
+            format_version: FORMAT_VERSION,
             phi,
             tensile_pa: t,
             tensile_std_pa: ts,
@@ -640,28 +710,34 @@ impl MaterialTable {
             compressive_pa: c,
             compressive_std_pa: cs,
             provenance: provenance.unwrap_or_default(),
-        })
+        };
+        Ok((table, commented))
     }
 
-    /// The CSV form: comment header (format version, units, interpolation,
-    /// provenance JSON), then the columns of [`CSV_COLUMNS`]. Numbers use
-    /// Rust's shortest round-trip formatting, so reading back is exact.
-    pub fn to_csv_string(&self) -> Result<String> {
-        let prov = serde_json::to_string(&self.provenance).map_err(|e| CalibrationError::Json {
-            file: "<table>".into(),
-            message: e.to_string(),
-        })?;
-        let mut out = format!(
-            "{CSV_MAGIC} format_version={}\n\
-             # units: phi dimensionless (filling factor); all other columns in Pa\n\
-             # *_std_Pa: 1-sigma uncertainty of the mean strength (0 = unknown)\n\
-             # interpolation: log-linear in strength between rows, clamped at the first/last row\n",
-            self.format_version,
-        );
-        // Where each column came from, for a reader of the file (the JSON line is the record).
-        if let Some(p) = &self.provenance.profile {
-            out.push_str(&format!("# profile: {p}\n"));
+    /// The table as a [`dustcal_persist::Table`]: the columns of [`CSV_COLUMNS`], cells
+    /// in Rust's shortest round-trip formatting (reading back is exact), the sidecar's
+    /// description lines and its keys `format_version`, `kind` (`material`), `profile`,
+    /// `dustcal_version`, `interpolation` and `provenance`.
+    fn persist_table(&self) -> Result<dustcal_persist::Table> {
+        let provenance =
+            serde_json::to_value(&self.provenance).map_err(|e| CalibrationError::Json {
+                file: "<table>".into(),
+                message: e.to_string(),
+            })?;
+        let mut t = dustcal_persist::Table::new(&CSV_COLUMNS);
+        for i in 0..self.phi.len() {
+            t.push(self.columns().iter().map(|c| format!("{}", c[i])).collect());
         }
+        t.describe(
+            "dustcal material table: tensile, shear and compressive strength on a filling-factor grid, for the SPH solver",
+        );
+        t.describe("units: phi dimensionless (filling factor); all other columns in Pa");
+        t.describe("*_std_Pa: 1-sigma uncertainty of the mean strength (0 = unknown)");
+        t.describe(format!("interpolation: {INTERPOLATION}"));
+        if let Some(p) = &self.provenance.profile {
+            t.describe(format!("profile: {p}"));
+        }
+        // Where each column came from, for a reader of the file (`provenance` is the record).
         for c in &self.provenance.columns {
             let from = match (&c.fit, &c.law) {
                 (Some(f), _) => format!(
@@ -678,41 +754,168 @@ impl MaterialTable {
                 Some([a, b]) => format!("; measured over phi {a:.3}-{b:.3}"),
                 None => String::new(),
             };
-            out.push_str(&format!("# {}: {from}{range}\n", c.quantity.name()));
+            t.describe(format!("{}: {from}{range}", c.quantity.name()));
         }
-        out.push_str(&format!(
-            "{PROVENANCE_PREFIX}{prov}\n{}\n",
-            CSV_COLUMNS.join(",")
-        ));
-        for i in 0..self.phi.len() {
-            let row: Vec<String> = self.columns().iter().map(|c| format!("{}", c[i])).collect();
-            out.push_str(&row.join(","));
-            out.push('\n');
+        for n in &self.provenance.notes {
+            t.describe(format!("note: {n}"));
         }
-        Ok(out)
+        t.meta
+            .insert("format_version".into(), json!(FORMAT_VERSION));
+        t.meta.insert("kind".into(), json!("material"));
+        t.meta
+            .insert("profile".into(), json!(self.provenance.profile));
+        t.meta
+            .insert("dustcal_version".into(), json!(env!("CARGO_PKG_VERSION")));
+        t.meta.insert("interpolation".into(), json!(INTERPOLATION));
+        t.meta.insert("provenance".into(), provenance);
+        Ok(t)
     }
 
-    /// Write the CSV form atomically.
+    /// The CSV form: the header row of [`CSV_COLUMNS`], then one row per φ, nothing
+    /// else. Numbers use Rust's shortest round-trip formatting, so reading back is exact.
+    pub fn to_csv_string(&self) -> Result<String> {
+        let bytes = self
+            .persist_table()?
+            .to_csv()
+            .map_err(|e| CalibrationError::io("<table>", e))?;
+        String::from_utf8(bytes).map_err(|e| CalibrationError::InvalidArgument(e.to_string()))
+    }
+
+    /// The sidecar of the CSV form written as `file_name`: `sidecar_version`, `file`,
+    /// `description`, `columns` (`name`, `unit`), `rows`, `format_version`, `kind`,
+    /// `profile`, `dustcal_version`, `interpolation` and `provenance` (the JSON of
+    /// [`Provenance`], the record read back).
+    pub fn sidecar(&self, file_name: &str) -> Result<Value> {
+        Ok(self.persist_table()?.sidecar(file_name))
+    }
+
+    /// Write the CSV form and its sidecar `<stem>.meta.json`, both atomically (the
+    /// sidecar first, so that a table on disk always has its provenance).
     pub fn write_csv(&self, path: &Path) -> Result<()> {
-        write_atomic(path, self.to_csv_string()?.as_bytes())
+        let t = self.persist_table()?;
+        let name = file_name(path)?;
+        let side = sidecar_path(path);
+        let json =
+            serde_json::to_vec_pretty(&t.sidecar(&name)).map_err(|e| CalibrationError::Json {
+                file: side.display().to_string(),
+                message: e.to_string(),
+            })?;
+        write_atomic(&side, &json)?;
+        let csv = t.to_csv().map_err(|e| CalibrationError::io(path, e))?;
+        write_atomic(path, &csv)
     }
 
-    /// Write the JSON form atomically.
+    /// Write the JSON form atomically (at [`FORMAT_VERSION`]).
     pub fn write_json(&self, path: &Path) -> Result<()> {
-        let json = serde_json::to_string_pretty(self).map_err(|e| CalibrationError::Json {
+        let current = Self {
+            format_version: FORMAT_VERSION,
+            ..self.clone()
+        };
+        let json = serde_json::to_string_pretty(&current).map_err(|e| CalibrationError::Json {
             file: path.display().to_string(),
             message: e.to_string(),
         })?;
         write_atomic(path, (json + "\n").as_bytes())
     }
 
-    /// Write CSV or JSON chosen by the extension of `path`.
+    /// Write CSV (with its sidecar) or JSON chosen by the extension of `path`.
     pub fn write(&self, path: &Path) -> Result<()> {
         match extension(path)?.as_str() {
             "json" => self.write_json(path),
             _ => self.write_csv(path),
         }
     }
+}
+
+/// The sidecar of a CSV material table: `dir/<stem>.meta.json` for `dir/<stem>.csv`.
+pub fn sidecar_path(csv: &Path) -> std::path::PathBuf {
+    dustcal_persist::sidecar_path(csv)
+}
+
+/// The error for a format version this dustcal does not read.
+fn unsupported_version(file: &str, v: u32) -> CalibrationError {
+    bad_table(
+        file,
+        format!(
+            "format_version {v} is not supported (this dustcal reads format_version \
+             {OLDEST_FORMAT_VERSION} to {FORMAT_VERSION}); write the table again with this \
+             dustcal (`dustcal table ... --out FILE`)"
+        ),
+    )
+}
+
+/// The provenance in the sidecar of the CSV table `csv`; `None` when there is no sidecar.
+/// The sidecar must state a `format_version` this dustcal reads.
+fn read_sidecar(csv: &Path) -> Result<Option<Provenance>> {
+    let path = sidecar_path(csv);
+    let text = match fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(CalibrationError::io(&path, e)),
+    };
+    let file = path.display().to_string();
+    let json_err = |message: String| CalibrationError::Json {
+        file: file.clone(),
+        message,
+    };
+    let v: Value = serde_json::from_str(&text).map_err(|e| json_err(e.to_string()))?;
+    let Some(m) = v.as_object() else {
+        return Err(json_err("a table sidecar is a JSON object".into()));
+    };
+    let remedy = format!(
+        "write the table again with this dustcal (`dustcal table ... --out FILE.csv`), or delete \
+         {file} to read {} without its provenance",
+        csv.display()
+    );
+    if let Some(sv) = m.get("sidecar_version") {
+        match sv.as_u64() {
+            Some(n) if n <= u64::from(dustcal_persist::table::SIDECAR_VERSION) => {}
+            _ => {
+                return Err(bad_table(
+                    &file,
+                    format!(
+                        "sidecar_version {sv} is not supported (this dustcal reads {}); {remedy}",
+                        dustcal_persist::table::SIDECAR_VERSION
+                    ),
+                ));
+            }
+        }
+    }
+    match m.get("format_version") {
+        Some(fv) if fv.as_u64() == Some(u64::from(FORMAT_VERSION)) => {}
+        Some(fv) => {
+            return Err(bad_table(
+                &file,
+                format!(
+                    "format_version {fv} is not supported (a material-table sidecar has \
+                     \"format_version\": {FORMAT_VERSION}); {remedy}"
+                ),
+            ));
+        }
+        None => {
+            return Err(bad_table(
+                &file,
+                format!(
+                    "no format_version (a material-table sidecar has \"format_version\": {FORMAT_VERSION}); {remedy}"
+                ),
+            ));
+        }
+    }
+    match m.get("provenance") {
+        None | Some(Value::Null) => Ok(Some(Provenance::default())),
+        Some(p) => serde_json::from_value::<Provenance>(p.clone())
+            .map(Some)
+            .map_err(|e| json_err(format!("provenance: {e}"))),
+    }
+}
+
+/// The file name of `path`, for the sidecar's `file`.
+fn file_name(path: &Path) -> Result<String> {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .ok_or_else(|| {
+            CalibrationError::InvalidArgument(format!("{}: not a file path", path.display()))
+        })
 }
 
 /// Lower-case extension, `csv` or `json`; an error otherwise.

@@ -108,8 +108,41 @@ fn table_command_builds_from_raw_fits_and_published() {
     let out = dir.join("pub.csv");
     run(&["table", "--published", "--out", out.to_str().unwrap()]).unwrap();
     let t = MaterialTable::read(&out).unwrap();
-    assert_eq!(t.phi.len(), 47);
+    // The default grid 0.12:0.58:0.01 cut to the MD fits' range φ ≤ 0.5 ([P] §4–5).
+    assert_eq!(t.phi.len(), 39);
+    assert!((t.phi[0] - 0.12).abs() < 1e-12 && (t.phi[38] - 0.5).abs() < 1e-9);
+    assert!(t.provenance.notes.iter().all(|n| !n.contains("exceeds")));
     assert_eq!(t, MaterialTable::from_published_laws(&t.phi.clone()));
+    // A grid past the laws' range is refused, naming the law, unless allowed.
+    let far = dir.join("far.csv");
+    let e = run(&[
+        "table",
+        "--published",
+        "--phi-grid",
+        "0.2,0.55",
+        "--out",
+        far.to_str().unwrap(),
+    ])
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("--phi-grid") && e.contains("0.55") && e.contains("--allow-extrapolation"),
+        "{e}"
+    );
+    assert!(!far.exists());
+    run(&[
+        "table",
+        "--published",
+        "--phi-grid",
+        "0.2,0.55",
+        "--allow-extrapolation",
+        "--out",
+        far.to_str().unwrap(),
+    ])
+    .unwrap();
+    let t = MaterialTable::read(&far).unwrap();
+    assert_eq!(t.phi, [0.2, 0.55]);
+    assert!(t.provenance.notes.iter().any(|n| n.contains("exceeds")));
 
     let out = dir.join("fits.json");
     run(&[
@@ -156,6 +189,10 @@ fn table_command_builds_from_raw_fits_and_published() {
     ])
     .unwrap();
     let t = MaterialTable::read(&out).unwrap();
+    assert!(
+        dir.join("raw.meta.json").exists(),
+        "the sidecar beside raw.csv"
+    );
     assert!((t.tensile_pa[1] / (0.5 * laws::tensile_md_bam_pa(0.55)) - 1.0).abs() < 1e-12);
 
     // A missing column without --published is an error naming the flag.

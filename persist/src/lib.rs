@@ -10,9 +10,11 @@ pub mod container;
 pub mod error;
 pub mod lock;
 pub mod policy;
+pub mod table;
 
 pub use atomic::{sync_dir, write_atomic, write_atomic_with};
 pub use container::{Header, MAGIC, Meta, fnv1a64};
 pub use error::PersistError;
 pub use lock::{LOCK_FILE, RunLock};
 pub use policy::{DEFAULT_EVERY_SECONDS, Policy};
+pub use table::{Table, number, sidecar_path, unit_of};

@@ -16,6 +16,15 @@ pub struct Csv {
     pub rows: Vec<Vec<String>>,
 }
 
+/// A column name without a trailing ` [unit]` (older files wrote `phi_bulk [-]` where the
+/// current ones write `phi_bulk`).
+fn strip_bracket_unit(name: &str) -> &str {
+    match name.rfind(" [") {
+        Some(i) if name.ends_with(']') => &name[..i],
+        _ => name,
+    }
+}
+
 impl Csv {
     /// Reads `path`; `#` lines (anywhere) and blank lines are skipped.
     pub fn read(path: &Path) -> Result<Self, ReportError> {
@@ -37,7 +46,7 @@ impl Csv {
             .headers()
             .map_err(|e| ReportError::bad(source, e.to_string()))?
             .iter()
-            .map(str::to_string)
+            .map(|c| strip_bracket_unit(c).to_string())
             .collect();
         let mut rows = Vec::new();
         for rec in r.records() {

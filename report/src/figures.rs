@@ -262,8 +262,8 @@ pub fn phi_nc(c: &Calibration) -> Built {
     // One series per generator and variant (BAM: migration / trajectory; lattice: stacking).
     for (method, gm) in t.group_by("method")? {
         for (variant, g) in gm.group_by("variant")? {
-            let phi = g.f64s("phi_bulk [-]")?;
-            let nc = g.f64s("n_c_bulk [-]")?;
+            let phi = g.f64s("phi_bulk")?;
+            let nc = g.f64s("n_c_bulk")?;
             let (migration, trajectory) = variant.split_once('/').unwrap_or((&variant, ""));
             let shape = if trajectory == "through-seed" {
                 Marker::Triangle
@@ -1073,6 +1073,282 @@ pub fn dissipation(c: &Calibration) -> Built {
     })
 }
 
+/// The runs of the `pictures` stage: directory under `DIR/pictures`, name in titles, the
+/// axis the top plate moves along (1 = y: pulled; 0 = x: sheared).
+const PICTURE_RUNS: [(&str, &str, usize); 2] =
+    [("tensile", "tensile test", 1), ("shear", "shear test", 0)];
+
+/// Palette indices of the grain pictures: grains that lost no contact (and every grain of
+/// the first frame), then 1, 2 and 3 or more contacts lost.
+const INTACT: usize = 5;
+const LOST: [(usize, &str); 3] = [
+    (4, "1 contact lost"),
+    (1, "2 contacts lost"),
+    (6, "3 or more contacts lost"),
+];
+/// Label of the value each grain is coloured by (the CSV's `z`).
+const LOST_LABEL: &str = "contacts lost since the first frame [-]";
+
+/// One run of the pictures stage, read from its trajectory.
+struct PictureRun {
+    dir: &'static str,
+    what: &'static str,
+    axis: usize,
+    first: crate::xyz::Frame,
+    last: crate::xyz::Frame,
+    /// Per grain: contacts lost over the run (`broken` summed over the frames after the
+    /// first: with two frames, the contacts of the first frame gone at the last).
+    lost: Vec<f64>,
+}
+
+/// A plate's position along y in a frame's header (`wall_<name>_um="x y z"`).
+fn plate_y(f: &crate::xyz::Frame, name: &str) -> Option<f64> {
+    f.info_vec(&format!("wall_{name}_um"))
+        .and_then(|v| v.get(1).copied())
+}
+
+/// The grains of frame `f` whose centre lies within `half` of the plane z = `z0`: x, y,
+/// radius and index.
+fn slab(f: &crate::xyz::Frame, z0: f64, half: f64) -> Result<Vec<(f64, f64, f64, usize)>, String> {
+    let (x, y, z, r) = (
+        f.f64s("pos", 0)?,
+        f.f64s("pos", 1)?,
+        f.f64s("pos", 2)?,
+        f.f64s("radius", 0)?,
+    );
+    Ok((0..x.len())
+        .filter(|&i| (z[i] - z0).abs() <= half)
+        .map(|i| (x[i], y[i], r[i], i))
+        .collect())
+}
+
+/// The run in `DIR/pictures/<dir>`: Ok(None) when it did not run, Err(why) when it ran but
+/// cannot be drawn.
+fn picture_run(
+    c: &Calibration,
+    (dir, what, axis): (&'static str, &'static str, usize),
+) -> Result<Option<PictureRun>, String> {
+    let run = c.dir.join("pictures").join(dir);
+    if !run.join("summary.json").exists() {
+        return Ok(None);
+    }
+    let path = run.join("trajectory.xyz");
+    if !path.exists() {
+        return Err(format!(
+            "`pictures/{dir}/trajectory.xyz` is not present (trajectories are not committed: delete `pictures/{dir}` and rerun `dustcal calibrate` to draw it)"
+        ));
+    }
+    let frames = crate::xyz::read_frames(&path).map_err(|e| e.to_string())?;
+    if frames.len() < 2 {
+        return Err(format!(
+            "`pictures/{dir}/trajectory.xyz` holds {} frame(s), not a first and a last",
+            frames.len()
+        ));
+    }
+    let n = frames[0].len();
+    let mut lost = vec![0.0; n];
+    for f in &frames[1..] {
+        if f.len() != n {
+            return Err(format!(
+                "`pictures/{dir}/trajectory.xyz`: frames of {n} and {} grains",
+                f.len()
+            ));
+        }
+        for (l, b) in lost.iter_mut().zip(f.f64s("broken", 0)?) {
+            *l += b;
+        }
+    }
+    let mut frames = frames.into_iter();
+    let first = frames.next().expect("two frames or more");
+    let last = frames.last().expect("two frames or more");
+    Ok(Some(PictureRun {
+        dir,
+        what,
+        axis,
+        first,
+        last,
+        lost,
+    }))
+}
+
+/// Grains of a tensile and a shear run before and after, as slab pictures (the `pictures`
+/// stage; compare the paper's snapshots of the tensile and shear tests).
+pub fn grain_pictures(c: &Calibration) -> Built {
+    let (name, title) = (
+        "grain-pictures",
+        "Grains of the tensile and shear tests, first and last frame ([P] §4.1, §5.1)",
+    );
+    let mut runs = Vec::new();
+    for spec in PICTURE_RUNS {
+        match picture_run(c, spec) {
+            Ok(Some(r)) => runs.push(r),
+            Ok(None) => {}
+            Err(why) => return skipped(name, title, why),
+        }
+    }
+    if runs.is_empty() {
+        return skipped(
+            name,
+            title,
+            "the profile ran no pictures stage (`[pictures]` in the profile)",
+        );
+    }
+    let bad = |e: String| ReportError::bad(name, e);
+    let mut panels = Vec::new();
+    let mut moved = Vec::new();
+    let mut counts = Vec::new();
+    for r in &runs {
+        // The slab: 4 r thick about the middle of the first frame's centres along z.
+        let z = r.first.f64s("pos", 2).map_err(bad)?;
+        let radius = r.first.f64s("radius", 0).map_err(bad)?;
+        let (zlo, zhi) = z
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let z0 = 0.5 * (zlo + zhi);
+        let r_mean = radius.iter().sum::<f64>() / radius.len().max(1) as f64;
+        let half = 2.0 * r_mean;
+        let frames = [
+            slab(&r.first, z0, half).map_err(bad)?,
+            slab(&r.last, z0, half).map_err(bad)?,
+        ];
+        // One range for both frames of a run (so that they compare), plates included.
+        let plates: Vec<[Option<f64>; 2]> = [&r.first, &r.last]
+            .iter()
+            .map(|f| [plate_y(f, "bottom"), plate_y(f, "top")])
+            .collect();
+        let (mut x0, mut x1, mut y0, mut y1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for g in frames.iter().flatten() {
+            x0 = x0.min(g.0 - g.2);
+            x1 = x1.max(g.0 + g.2);
+            y0 = y0.min(g.1 - g.2);
+            y1 = y1.max(g.1 + g.2);
+        }
+        for y in plates.iter().flatten().flatten() {
+            y0 = y0.min(*y);
+            y1 = y1.max(*y);
+        }
+        if !(x1 > x0 && y1 > y0) {
+            return skipped(
+                name,
+                title,
+                format!("`pictures/{}`: no grain lies in the slab", r.dir),
+            );
+        }
+        let pad = 2.0 * r_mean;
+        let (x0, x1, y0, y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
+        let top = |f: &crate::xyz::Frame| f.info_vec("wall_top_um").unwrap_or_default();
+        let (t0, t1) = (top(&r.first), top(&r.last));
+        let shift = match (t0.get(r.axis), t1.get(r.axis)) {
+            (Some(a), Some(b)) => b - a,
+            _ => f64::NAN,
+        };
+        let along = ["x", "y", "z"][r.axis];
+        moved.push(format!(
+            "{}: top plate moved by {shift:+.2} µm along {along}",
+            r.what
+        ));
+        counts.push(format!(
+            "{}: {} and {} grains in the slab of the first and last frame",
+            r.dir,
+            frames[0].len(),
+            frames[1].len()
+        ));
+        for (k, (g, f)) in frames.iter().zip([&r.first, &r.last]).enumerate() {
+            let ptitle = if k == 0 {
+                format!("{}: first frame (before the push)", r.what)
+            } else {
+                format!(
+                    "{}: last frame (top plate {shift:+.1} µm along {along})",
+                    r.what
+                )
+            };
+            let mut p = Panel::new(
+                ptitle,
+                Axis::linear("x [µm]").with_range(x0, x1),
+                Axis::linear("y [µm] (plate normal)").with_range(y0, y1),
+            )
+            .with_equal_aspect();
+            // Classes of contacts lost: 0 (every grain of the first frame), 1, 2, 3 or more.
+            let class = |i: usize| -> usize {
+                if k == 0 {
+                    0
+                } else {
+                    (r.lost[i].max(0.0) as usize).min(3)
+                }
+            };
+            for cl in 0..4 {
+                let sel: Vec<&(f64, f64, f64, usize)> =
+                    g.iter().filter(|q| class(q.3) == cl).collect();
+                if sel.is_empty() {
+                    continue;
+                }
+                let (label, color) = match cl {
+                    0 if k == 0 => (format!("grains, z = {z0:.2} ± {half:.2} µm"), INTACT),
+                    0 => ("no contact lost".to_string(), INTACT),
+                    n => (LOST[n - 1].1.to_string(), LOST[n - 1].0),
+                };
+                p.push(
+                    Series::disks(
+                        label,
+                        sel.iter().map(|q| q.0).collect(),
+                        sel.iter().map(|q| q.1).collect(),
+                        sel.iter().map(|q| q.2).collect(),
+                        sel.iter()
+                            .map(|q| if k == 0 { 0.0 } else { r.lost[q.3] })
+                            .collect(),
+                        LOST_LABEL,
+                    )
+                    .with_color(color),
+                );
+            }
+            // The plates: lines across the panel at their heights (a break between them).
+            let ys = [plate_y(f, "bottom"), plate_y(f, "top")];
+            let (mut px, mut py) = (Vec::new(), Vec::new());
+            for y in ys.into_iter().flatten() {
+                px.extend([x0, x1, f64::NAN]);
+                py.extend([y, y, f64::NAN]);
+            }
+            if !px.is_empty() {
+                p.push(Series::new("plates (bottom, top)", Style::Line, px, py).with_color(6));
+            }
+            panels.push(p);
+        }
+    }
+    let used: Vec<String> = runs
+        .iter()
+        .map(|r| format!("`pictures/{}/trajectory.xyz`", r.dir))
+        .collect();
+    Ok(Outcome::Drawn {
+        figure: Figure {
+            name: name.into(),
+            title: title.into(),
+            footer: format!("{} · {}", c.footer(&[]), counts.join(" · ")),
+            columns: 2,
+            panels,
+        },
+        caption: format!(
+            "Slab pictures of the grain runs of the `pictures` stage: the grains whose centre lies within 2 r \
+             of the cake's mid-plane in z (a slab 4 r thick about the middle of the first frame's centres), \
+             drawn to scale as circles of their radius in the x–y plane (equal scales on both axes), with the \
+             bottom and top plates as lines at their heights. First frame: the cake as sliced, before the plates \
+             are pushed in; last frame: the end of the run ({}). Grains of the last frame are coloured by the \
+             contacts they lost over the run (the contacts of the first frame gone at the last: the `broken` \
+             column of the trajectory, summed over the frames after the first). Compare the paper's snapshots \
+             of the tensile and shear tests ([P] §4.1, §5.1). Data: {}; the CSV lists every grain drawn with \
+             its radius and colour value.",
+            moved.join("; "),
+            used.join(", ")
+        ),
+    })
+}
+
 fn interp(xs: &[f64], ys: &[f64], x: f64) -> f64 {
     if xs.is_empty() {
         return f64::NAN;
@@ -1106,5 +1382,6 @@ pub fn all(c: &Calibration) -> Vec<Built> {
         sph_strengths(c),
         sph_comparison(c),
         sph_fields(c),
+        grain_pictures(c),
     ]
 }

@@ -1,13 +1,15 @@
 //! dustcal-report: the report of a calibration directory (`dustcal report DIR`). Reads only
 //! the files a calibration leaves (sweep tables, run series, fits, the material table, the
-//! SPH comparison, `calibrate.json`) and writes `DIR/REPORT.md` with its figures as SVG and
-//! PNG, each beside the CSV of the numbers it draws.
+//! SPH comparison, the trajectories of the picture runs, `calibrate.json`) and writes
+//! `DIR/REPORT.md` with its figures as SVG and PNG, each beside the CSV of the numbers it
+//! draws.
 
 pub mod accuracy;
 pub mod data;
 pub mod error;
 pub mod manifest;
 pub mod plot;
+pub mod xyz;
 
 pub use error::ReportError;
 

@@ -298,8 +298,8 @@ fn material_table(c: &Calibration, s: &mut String) {
     let _ = writeln!(
         s,
         "`material.csv` (and `material.json`): {rows} rows of T, S, Σ with their 1σ errors on a φ grid, \
-         for `dustcal sph SCENE --table material.csv`. Its header records where every column came from \
-         (fit, points, measured φ range); the SPH solver refuses to use a column outside its measured \
+         for `dustcal sph SCENE --table material.csv`. Its sidecar `material.meta.json` records where every \
+         column came from (fit, points, measured φ range); the SPH solver refuses to use a column outside its measured \
          range unless `--allow-extrapolation` is given.\n"
     );
     if let Ok(v) = read_json(&c.dir.join("material.json"))
@@ -526,6 +526,9 @@ pub fn write(dir: &Path) -> Result<ReportSummary, ReportError> {
          - `fits/<name>.json`, `fits/fits.csv`: every fit with parameters, covariance, residuals and bootstrap.\n\
          - `material.csv`, `material.json`: the material table.\n\
          - `sph/comparison.csv` and `sph/<scene>/<source>/<model>/summary.json`: the SPH runs.\n\
+         - `pictures/tensile/`, `pictures/shear/`: the grain runs of the pictures stage, each with its \
+         `summary.json`, `scene.toml` and `trajectory.xyz` (its first and last frame, drawn in the figure \
+         `grain-pictures`; trajectories are not committed).\n\
          - `figures/<name>.{png,svg,csv}`: every figure and the numbers it draws.\n\
          - `warnings.csv`: runs flagged above.\n\n\
          [P] = Seizinger, Speith & Kley 2013, A&A 559, A19.\n",

@@ -86,6 +86,9 @@ pub enum Style {
     /// Small dots coloured by the series' `z` (a field over particle positions), with a
     /// colour bar in the legend column.
     Field,
+    /// Filled circles of radius `r` in data units of the x axis (grains in a slab: draw
+    /// them on a panel with an equal aspect ratio), in the series' colour with a dark rim.
+    Disks,
 }
 
 /// Marker shapes, for series that must be told apart without colour.
@@ -113,6 +116,8 @@ pub struct Series {
     pub z: Option<Vec<f64>>,
     pub z_label: String,
     pub z_range: Option<(f64, f64)>,
+    /// Radii of a [`Style::Disks`] series (x-axis units).
+    pub r: Option<Vec<f64>>,
 }
 
 impl Series {
@@ -128,7 +133,24 @@ impl Series {
             z: None,
             z_label: String::new(),
             z_range: None,
+            r: None,
         }
+    }
+    /// Disks: filled circles at (x, y) of radius r (x-axis units), one colour, with the
+    /// value each stands for (`z`, written to the CSV) and its label.
+    pub fn disks(
+        name: impl Into<String>,
+        x: Vec<f64>,
+        y: Vec<f64>,
+        r: Vec<f64>,
+        z: Vec<f64>,
+        z_label: impl Into<String>,
+    ) -> Self {
+        let mut s = Self::new(name, Style::Disks, x, y);
+        s.r = Some(r);
+        s.z = Some(z);
+        s.z_label = z_label.into();
+        s
     }
     /// A field: dots at (x, y) coloured by z over `range` (viridis, low = dark).
     pub fn field(
@@ -199,6 +221,9 @@ pub struct Panel {
     pub series: Vec<Series>,
     /// Category names for integer x positions 0, 1, … (bar charts).
     pub x_categories: Option<Vec<String>>,
+    /// One data unit is as long on x as on y (pictures): the ranges are widened about
+    /// their centres until the plot area's pixel ratio is met.
+    pub equal_aspect: bool,
 }
 
 impl Panel {
@@ -209,7 +234,13 @@ impl Panel {
             y,
             series: Vec::new(),
             x_categories: None,
+            equal_aspect: false,
         }
+    }
+    /// The panel with equal scales on both axes.
+    pub fn with_equal_aspect(mut self) -> Self {
+        self.equal_aspect = true;
+        self
     }
     pub fn push(&mut self, s: Series) -> &mut Self {
         self.series.push(s);
@@ -291,8 +322,16 @@ impl Figure {
         Ok(Rendered { svg, png, csv })
     }
 
-    /// The numbers behind the figure as CSV text.
+    /// The numbers behind the figure as CSV text. A figure of disks (pictures) writes one
+    /// row per disk instead: panel, series, x, y, radius, z and the labels.
     pub fn to_csv(&self) -> Result<String, ReportError> {
+        if self
+            .panels
+            .iter()
+            .any(|p| p.series.iter().any(|s| s.style == Style::Disks))
+        {
+            return self.disks_csv();
+        }
         let mut w = csv::Writer::from_writer(Vec::new());
         let err = |e: csv::Error| ReportError::Csv(self.name.clone(), e.to_string());
         w.write_record([
@@ -327,6 +366,43 @@ impl Figure {
                         &y.to_string(),
                         &e,
                         &z,
+                        &p.x.label,
+                        &p.y.label,
+                        &s.z_label,
+                    ])
+                    .map_err(err)?;
+                }
+            }
+        }
+        let bytes = w
+            .into_inner()
+            .map_err(|e| ReportError::Csv(self.name.clone(), e.to_string()))?;
+        String::from_utf8(bytes).map_err(|e| ReportError::Csv(self.name.clone(), e.to_string()))
+    }
+
+    /// The disks of every panel, one row each.
+    fn disks_csv(&self) -> Result<String, ReportError> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        let err = |e: csv::Error| ReportError::Csv(self.name.clone(), e.to_string());
+        w.write_record([
+            "panel", "series", "x", "y", "radius", "z", "x_label", "y_label", "z_label",
+        ])
+        .map_err(err)?;
+        let cell = |v: Option<&Vec<f64>>, i: usize| {
+            v.and_then(|v| v.get(i))
+                .map(|v| v.to_string())
+                .unwrap_or_default()
+        };
+        for p in &self.panels {
+            for s in p.series.iter().filter(|s| s.style == Style::Disks) {
+                for (i, (&x, &y)) in s.x.iter().zip(&s.y).enumerate() {
+                    w.write_record([
+                        p.title.as_str(),
+                        s.name.as_str(),
+                        &x.to_string(),
+                        &y.to_string(),
+                        &cell(s.r.as_ref(), i),
+                        &cell(s.z.as_ref(), i),
                         &p.x.label,
                         &p.y.label,
                         &s.z_label,
@@ -459,7 +535,10 @@ fn extent(p: &Panel, along_y: bool) -> Option<(f64, f64)> {
     for s in &p.series {
         let vals = if along_y { &s.y } else { &s.x };
         for (i, &v) in vals.iter().enumerate() {
-            let e = if along_y {
+            let e = if let Some(r) = &s.r {
+                // A disk reaches r beyond its centre either way.
+                r.get(i).copied().filter(|r| r.is_finite()).unwrap_or(0.0)
+            } else if along_y {
                 s.y_err
                     .as_ref()
                     .and_then(|e| e.get(i))
@@ -576,12 +655,62 @@ pub fn tick_label(v: f64) -> String {
     s.to_string()
 }
 
+/// Margin of a chart inside its area, and the sizes of its x and y label areas [px].
+const CHART_MARGIN: u32 = 12;
+const X_LABEL_AREA: u32 = 44;
+const Y_LABEL_AREA: u32 = 66;
+/// Font size of a panel's title.
+const PANEL_TITLE_PT: u32 = 16;
+
+/// Ranges widened about their centres so that a data unit spans as many pixels on x as on
+/// y in a plot area of `w` × `h` pixels.
+pub fn equal_aspect(
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+    (w, h): (u32, u32),
+) -> ((f64, f64), (f64, f64)) {
+    let (w, h) = (f64::from(w.max(1)), f64::from(h.max(1)));
+    let per_px = ((x1 - x0) / w).max((y1 - y0) / h);
+    if !(per_px.is_finite() && per_px > 0.0) {
+        return ((x0, x1), (y0, y1));
+    }
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    let (hw, hh) = (0.5 * per_px * w, 0.5 * per_px * h);
+    // Never narrower than asked (rounding would drop a point at the edge of the range).
+    (
+        ((cx - hw).min(x0), (cx + hw).max(x1)),
+        ((cy - hh).min(y0), (cy + hh).max(y1)),
+    )
+}
+
 fn draw_panel_any<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     p: &Panel,
 ) -> Result<(), String> {
-    let (x0, x1) = axis_range(&p.x, extent(p, false));
-    let (y0, y1) = axis_range(&p.y, extent(p, true));
+    let (mut x0, mut x1) = axis_range(&p.x, extent(p, false));
+    let (mut y0, mut y1) = axis_range(&p.y, extent(p, true));
+    // An equal-aspect panel lays itself out as a chart would (margin, then the title, then
+    // the label areas) to know its plot area, and draws its chart without margin or title.
+    let titled;
+    let area = if p.equal_aspect && !p.x.log && !p.y.log {
+        let m = CHART_MARGIN as i32;
+        titled = area
+            .margin(m, m, m, m)
+            .titled(&p.title, (FONT, PANEL_TITLE_PT))
+            .map_err(|e| e.to_string())?;
+        let (w, h) = titled.dim_in_pixel();
+        ((x0, x1), (y0, y1)) = equal_aspect(
+            (x0, x1),
+            (y0, y1),
+            (
+                w.saturating_sub(Y_LABEL_AREA),
+                h.saturating_sub(X_LABEL_AREA),
+            ),
+        );
+        &titled
+    } else {
+        area
+    };
     let xt = match &p.x_categories {
         Some(c) => (0..c.len()).map(|i| i as f64).collect(),
         None => ticks(x0, x1, p.x.log),
@@ -596,11 +725,12 @@ fn draw_panel_any<DB: DrawingBackend>(
         ticks: t,
     };
     let r = (x0, x1, y0, y1);
+    let laid_out = p.equal_aspect && !p.x.log && !p.y.log;
     match (p.x.log, p.y.log) {
-        (false, false) => draw_panel(area, p, lin(x0, x1, xt), lin(y0, y1, yt), r),
-        (true, false) => draw_panel(area, p, log(x0, x1, xt), lin(y0, y1, yt), r),
-        (false, true) => draw_panel(area, p, lin(x0, x1, xt), log(y0, y1, yt), r),
-        (true, true) => draw_panel(area, p, log(x0, x1, xt), log(y0, y1, yt), r),
+        (false, false) => draw_panel(area, p, lin(x0, x1, xt), lin(y0, y1, yt), r, laid_out),
+        (true, false) => draw_panel(area, p, log(x0, x1, xt), lin(y0, y1, yt), r, laid_out),
+        (false, true) => draw_panel(area, p, lin(x0, x1, xt), log(y0, y1, yt), r, laid_out),
+        (true, true) => draw_panel(area, p, log(x0, x1, xt), log(y0, y1, yt), r, laid_out),
     }
 }
 
@@ -638,6 +768,7 @@ fn draw_panel<'a, DB, X, Y>(
     xr: X,
     yr: Y,
     (x0, x1, y0, y1): (f64, f64, f64, f64),
+    laid_out: bool,
 ) -> Result<(), String>
 where
     DB: DrawingBackend + 'a,
@@ -645,11 +776,16 @@ where
     Y: Ranged<ValueType = f64, FormatOption = DefaultFormatting>,
 {
     let e = |e: &dyn std::fmt::Display| e.to_string();
-    let mut chart = ChartBuilder::on(area)
-        .caption(p.title.clone(), (FONT, 16))
-        .margin(12)
-        .x_label_area_size(44)
-        .y_label_area_size(66)
+    let mut builder = ChartBuilder::on(area);
+    // A panel `laid_out` by its caller has its margin and title drawn already.
+    if !laid_out {
+        builder
+            .caption(p.title.clone(), (FONT, PANEL_TITLE_PT))
+            .margin(CHART_MARGIN);
+    }
+    let mut chart = builder
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(Y_LABEL_AREA)
         .build_cartesian_2d(xr, yr)
         .map_err(|x| e(&x))?;
     let cats = p.x_categories.clone();
@@ -755,6 +891,32 @@ where
                                 Circle::new((x, y), r, viridis(t).filled())
                             }),
                     )
+                    .map_err(|x| e(&x))?;
+            }
+            Style::Disks => {
+                let rs = s.r.clone().unwrap_or_default();
+                // Radii in pixels from the x scale (equal to y's on an equal-aspect panel).
+                let disks: Vec<((f64, f64), i32)> =
+                    s.x.iter()
+                        .zip(&s.y)
+                        .zip(&rs)
+                        .filter(|((x, y), r)| inside(**x, **y) && r.is_finite())
+                        .map(|((&x, &y), &r)| {
+                            let (a, _) = chart.backend_coord(&(x, y));
+                            let (b, _) = chart.backend_coord(&(x + r, y));
+                            ((x, y), (b - a).abs().max(1))
+                        })
+                        .collect();
+                let rim = ShapeStyle::from(&RGBColor(40, 40, 40)).stroke_width(1);
+                chart
+                    .draw_series(
+                        disks
+                            .iter()
+                            .map(|&(c, r)| Circle::new(c, r, color.filled())),
+                    )
+                    .map_err(|x| e(&x))?;
+                chart
+                    .draw_series(disks.iter().map(|&(c, r)| Circle::new(c, r, rim)))
                     .map_err(|x| e(&x))?;
             }
             Style::Points | Style::PointsLine => {
@@ -919,6 +1081,20 @@ impl<DB: DrawingBackend> Drawable<DB> for Glyph {
             Style::Points | Style::Field => {
                 return draw_marker(b, self.marker, (x + 10, y), self.color);
             }
+            Style::Disks => {
+                b.draw_circle(
+                    (x + 10, y),
+                    6,
+                    &ShapeStyle::from(&self.color).filled(),
+                    true,
+                )?;
+                return b.draw_circle(
+                    (x + 10, y),
+                    6,
+                    &ShapeStyle::from(&RGBColor(40, 40, 40)).stroke_width(1),
+                    false,
+                );
+            }
         };
         for &(u, v) in dashes {
             b.draw_line((x + u, y), (x + v, y), &line)?;
@@ -955,6 +1131,15 @@ mod tests {
         );
         assert_eq!(ticks(0.7, 4.6, true), vec![0.7, 1.0, 1.5, 2.0, 3.0, 4.0]);
         assert_eq!(ticks(1e-3, 1e5, true).len(), 9);
+    }
+
+    #[test]
+    fn equal_aspect_widens_the_short_side_only() {
+        let ((x0, x1), (y0, y1)) = equal_aspect((0.0, 10.0), (0.0, 10.0), (200, 100));
+        assert_eq!((x0, x1, y0, y1), (-5.0, 15.0, 0.0, 10.0));
+        let ((x0, x1), (y0, y1)) = equal_aspect((0.0, 30.0), (-1.0, 1.0), (300, 100));
+        assert!(((x1 - x0) / 300.0 - (y1 - y0) / 100.0).abs() < 1e-12);
+        assert!(x0 <= 0.0 && x1 >= 30.0 && y0 < -1.0 && y1 > 1.0);
     }
 
     #[test]

@@ -61,8 +61,9 @@ pub fn build_fingerprint() -> &'static str {
 }
 
 /// The scene as the checkpoint records it: its parsed content as JSON (after the `--model`
-/// and `--dx` overrides), plus the FNV-1a 64 hash of the material table file it reads, so
-/// that an edited table is refused like an edited scene.
+/// and `--dx` overrides), plus the FNV-1a 64 hashes of the material table file it reads and
+/// of its sidecar `<stem>.meta.json` when there is one, so that an edited table is refused
+/// like an edited scene.
 pub fn scene_identity(sc: &Scene) -> Result<Value, SphError> {
     let mut v = serde_json::to_value(sc)
         .map_err(|e| SphError::Material(format!("the scene does not serialise: {e}")))?;
@@ -75,6 +76,14 @@ pub fn scene_identity(sc: &Scene) -> Result<Value, SphError> {
             "material_table_fnv1a64".into(),
             Value::String(format!("{:016x}", fnv1a64(&bytes))),
         );
+        // The sidecar holds the provenance (measured φ ranges decide extrapolation).
+        let side = dustcal_persist::sidecar_path(path);
+        if let Ok(bytes) = std::fs::read(&side) {
+            obj.insert(
+                "material_sidecar_fnv1a64".into(),
+                Value::String(format!("{:016x}", fnv1a64(&bytes))),
+            );
+        }
     }
     Ok(v)
 }

@@ -161,15 +161,30 @@ fn with_threads<T: Send>(
     }
 }
 
-/// Write `series.csv` and `summary.json` of a run into `dir` (the summary last: its
+/// Write `series.csv`, `scene.toml` (`sc` as run) and `summary.json` (with the version and
+/// build fingerprint) of a run into `dir` (the summary last: its
 /// presence means the run is done).
-pub fn write_run(dir: &Path, res: &RunResult) -> anyhow::Result<()> {
+pub fn write_run(dir: &Path, res: &RunResult, sc: &Scene) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_atomic(&dir.join("series.csv"), &res.series.to_csv()?)?;
     if let Some(f) = &res.final_state {
         write_atomic(&dir.join("final_state.csv"), &f.to_csv()?)?;
     }
-    let json = serde_json::to_string_pretty(&Value::Object(res.summary.clone()))?;
+    // What made the run: the scene as run (overrides applied, defaults filled in) and the
+    // build, beside the result.
+    if let Ok(text) = toml::to_string(sc) {
+        write_atomic(&dir.join("scene.toml"), text.as_bytes())?;
+    }
+    let mut summary = res.summary.clone();
+    summary.insert(
+        "dustcal_version".into(),
+        Value::from(env!("CARGO_PKG_VERSION")),
+    );
+    summary.insert(
+        "build_fingerprint".into(),
+        Value::from(crate::checkpoint::build_fingerprint()),
+    );
+    let json = serde_json::to_string_pretty(&Value::Object(summary))?;
     write_atomic(&dir.join("summary.json"), json.as_bytes())?;
     Ok(())
 }
@@ -248,7 +263,7 @@ pub fn run_scene_with(args: SphArgs, interrupted: fn() -> bool) -> anyhow::Resul
         }
         Err(e) => return Err(e.context(format!("running {}", args.scene.display()))),
     };
-    write_run(&args.out, &res)?;
+    write_run(&args.out, &res, &sc)?;
     ck.remove()?;
     eprintln!(
         "{}: wrote {}/series.csv and summary.json",
@@ -319,12 +334,12 @@ pub fn run_compare(args: CompareArgs) -> anyhow::Result<()> {
                 model.name()
             )
         })?;
-        write_run(&dir, &res)?;
+        write_run(&dir, &res, &sc)?;
         eprintln!(
             "model {}: done in {:.1} s",
             model.name(),
             res.summary
-                .get("runtime_s")
+                .get("wall_seconds")
                 .and_then(Value::as_f64)
                 .unwrap_or(0.0)
         );

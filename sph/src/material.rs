@@ -431,8 +431,9 @@ impl ConsistencyReport {
     pub fn ok(&self) -> bool {
         self.strain_to_yield.is_some_and(|e| e <= self.tolerance)
     }
-    /// A message naming the problem and the fix.
-    pub fn message(&self, par: &SironoParams, phi0: f64) -> String {
+    /// A message naming the problem and the fix; `stops`: the check ends the run
+    /// (`k0_check = "error"`) rather than warning and going on (`"warn"`).
+    pub fn message(&self, par: &SironoParams, phi0: f64, stops: bool) -> String {
         let what = match (self.phi_first_yield, self.strain_to_yield) {
             (Some(p), Some(e)) => format!(
                 "first yields at φ = {p:.4} after {:.1} % volumetric strain",
@@ -440,17 +441,25 @@ impl ConsistencyReport {
             ),
             _ => format!("never reaches Σ(φ) below φ₂ = {}", laws::PHI_2),
         };
+        let k_mode = match par.k_mode {
+            KMode::Frozen => "frozen",
+            KMode::Continuous => "continuous",
+        };
+        let last = if stops {
+            "or set k0_check = \"warn\" to run anyway"
+        } else {
+            "or set k0_check = \"off\" to skip this check (the run goes on)"
+        };
         format!(
             "material: the elastic line from a stress-free φ = {phi0:.3} (k0_Pa = {}, gamma_k = {}, \
-             k_mode = {:?}) {what}, more than the {:.0} % allowed (docs/continuum.md §4.2, K0 versus Σ). \
-             Fix: raise [material] k0_Pa to ≥ {:.3e} Pa{}, or set k0_check = \"warn\" to run anyway",
+             k_mode = \"{k_mode}\") {what}, more than the {:.0} % allowed (docs/continuum.md §4.2, K0 versus Σ). \
+             Fix: raise [material] k0_Pa to ≥ {:.3e} Pa{}, {last}",
             par.k0_pa,
             par.gamma_k,
-            par.k_mode,
             100.0 * self.tolerance,
             self.k0_needed_pa,
             if par.k_mode == KMode::Frozen {
-                ", or set k_mode = \"continuous\""
+                ", set k_mode = \"continuous\","
             } else {
                 ""
             }
@@ -661,10 +670,12 @@ mod tests {
         let phi = cont.phi_first_yield.unwrap();
         assert!((phi - 0.165).abs() < 0.003, "φ_y = {phi}");
         assert!(!cont.ok());
-        assert!(
-            cont.message(&par(KMode::Continuous), 0.15)
-                .contains("k0_Pa")
-        );
+        // A warning (the run goes on) does not tell the user to set what is already set.
+        let warn = cont.message(&par(KMode::Continuous), 0.15, false);
+        assert!(warn.contains("k0_Pa") && warn.contains("k_mode = \"continuous\""));
+        assert!(warn.contains("k0_check = \"off\"") && !warn.contains("k0_check = \"warn\""));
+        let stop = cont.message(&par(KMode::Continuous), 0.15, true);
+        assert!(stop.contains("k0_check = \"warn\" to run anyway"));
         let mut big = par(KMode::Frozen);
         big.k0_pa = cont.k0_needed_pa * 1.05;
         assert!(check_k0_consistency(&big, &st, 0.15, 0.02).ok());

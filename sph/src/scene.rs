@@ -7,6 +7,7 @@ use crate::kernel::KernelKind;
 use crate::material::{
     KMode, Material, ShearModel, SironoParams, StrengthModel, StrengthSource, check_k0_consistency,
 };
+use crate::output::SnapshotFormat;
 use crate::sim::{Effects, Numerics};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -152,8 +153,18 @@ impl Default for NumericsSpec {
 pub struct OutputSpec {
     /// Series row every this many steps.
     pub series_every: u64,
-    /// VTK snapshot every this many steps (0 = none).
-    pub vtk_every: u64,
+    /// Particle snapshot every this many steps (0 = none); with snapshots on, the initial
+    /// state (step 0) and the final state are written too.
+    pub snapshot_every: u64,
+    /// Snapshot format: `"vtu"` (binary VTK XML with a `.pvd` collection; the default) or
+    /// `"vtk"` (VTK legacy ASCII).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub snapshot_format: Option<String>,
+    /// Older name: `vtk_every = N` (N > 0) is `snapshot_every = N` with
+    /// `snapshot_format = "vtk"`, the files it always wrote; 0 leaves snapshots to
+    /// `snapshot_every`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vtk_every: Option<u64>,
     /// Write `final_state.csv`: every free particle at the end of the run.
     pub final_state: bool,
 }
@@ -162,8 +173,26 @@ impl Default for OutputSpec {
     fn default() -> Self {
         Self {
             series_every: 20,
-            vtk_every: 0,
+            snapshot_every: 0,
+            snapshot_format: None,
+            vtk_every: None,
             final_state: false,
+        }
+    }
+}
+
+impl OutputSpec {
+    /// Snapshot period in steps (0 = none) and format, `vtk_every` resolved.
+    pub fn snapshots(&self) -> (u64, SnapshotFormat) {
+        match self.vtk_every {
+            Some(n) if n > 0 => (n, SnapshotFormat::Vtk),
+            _ => (
+                self.snapshot_every,
+                self.snapshot_format
+                    .as_deref()
+                    .and_then(SnapshotFormat::parse)
+                    .unwrap_or(SnapshotFormat::Vtu),
+            ),
         }
     }
 }
@@ -482,6 +511,25 @@ impl Scene {
         if self.output.series_every == 0 {
             return Err(self.err("output.series_every", "must be ≥ 1"));
         }
+        let o = &self.output;
+        if let Some(f) = &o.snapshot_format
+            && SnapshotFormat::parse(f).is_none()
+        {
+            return Err(self.err(
+                "output.snapshot_format",
+                format!(
+                    "\"{f}\" is unknown; use \"vtu\" (binary VTK XML with a .pvd collection, ParaView and meshio) or \"vtk\" (VTK legacy ASCII)"
+                ),
+            ));
+        }
+        if o.vtk_every.is_some_and(|n| n > 0)
+            && (o.snapshot_every > 0 || o.snapshot_format.is_some())
+        {
+            return Err(self.err(
+                "output.vtk_every",
+                "is the older name of snapshot_every with snapshot_format = \"vtk\"; give either vtk_every or snapshot_every (and snapshot_format), not both",
+            ));
+        }
         let sections = [
             ("die", self.die.is_some(), SceneKind::DieCompaction),
             (
@@ -701,7 +749,7 @@ impl Scene {
         if m.k0_check != CheckMode::Off {
             let rep = check_k0_consistency(&par, &strengths, phi0, m.k0_check_strain);
             if !rep.ok() {
-                let msg = rep.message(&par, phi0);
+                let msg = rep.message(&par, phi0, m.k0_check == CheckMode::Error);
                 if m.k0_check == CheckMode::Error {
                     return Err(SphError::Material(msg));
                 }
@@ -802,5 +850,52 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("shear.width_m"), "{e}");
+    }
+
+    fn output(keys: &str) -> Result<Scene, SphError> {
+        Scene::parse(
+            &format!(
+                "format_version = 1\nkind = \"unconfined-compression\"\ndim = 2\n[output]\n{keys}\n"
+            ),
+            "x",
+        )
+    }
+
+    #[test]
+    fn snapshot_keys_resolve_and_bad_values_are_named() {
+        let on = |keys: &str| output(keys).unwrap().output.snapshots();
+        assert_eq!(on(""), (0, SnapshotFormat::Vtu));
+        assert_eq!(on("snapshot_every = 5"), (5, SnapshotFormat::Vtu));
+        assert_eq!(
+            on("snapshot_every = 5\nsnapshot_format = \"vtk\""),
+            (5, SnapshotFormat::Vtk)
+        );
+        // The older key keeps its legacy files; 0 defers to snapshot_every.
+        assert_eq!(on("vtk_every = 7"), (7, SnapshotFormat::Vtk));
+        assert_eq!(
+            on("vtk_every = 0\nsnapshot_every = 3"),
+            (3, SnapshotFormat::Vtu)
+        );
+        let e = output("snapshot_every = 5\nsnapshot_format = \"vtp\"").unwrap_err();
+        assert!(
+            e.to_string().contains("output.snapshot_format") && e.to_string().contains("\"vtp\""),
+            "{e}"
+        );
+        for both in [
+            "vtk_every = 5\nsnapshot_every = 5",
+            "vtk_every = 5\nsnapshot_format = \"vtu\"",
+        ] {
+            let e = output(both).unwrap_err();
+            assert!(e.to_string().contains("output.vtk_every"), "{both}: {e}");
+        }
+        let e = output("snapshot_every = -1").unwrap_err();
+        assert!(e.to_string().contains("snapshot_every"), "{e}");
+        // A scene serialises without the keys it did not give (the checkpoint identity).
+        let s = output("snapshot_every = 2").unwrap();
+        let text = serde_json::to_string(&s).unwrap();
+        assert!(
+            !text.contains("vtk_every") && !text.contains("snapshot_format"),
+            "{text}"
+        );
     }
 }

@@ -7,13 +7,13 @@ use crate::diagnostics as dg;
 use crate::error::SphError;
 use crate::material::{Material, PointStrengths};
 use crate::neighbors::Periodic;
-use crate::output::{Series, write_vtk};
+use crate::output::{Series, Snapshots};
 use crate::scene::{Scene, SceneKind};
 use crate::sim::{Particles, Sim, Wall, WallKind};
 use nalgebra::Vector3;
 use serde::Serialize;
 use serde_json::{Map, Value, json};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 /// Result of a scene run.
@@ -37,11 +37,11 @@ fn finish_run<const D: usize>(
     ck: &Checkpointer,
     start: Instant,
 ) -> RunResult {
-    sum.insert("n_particles".into(), json!(sim.p.n_free));
+    sum.insert("particles".into(), json!(sim.p.n_free));
     sum.insert("steps".into(), json!(sim.steps));
     sum.insert("simulated_time_s".into(), json!(sim.t));
     sum.insert(
-        "runtime_s".into(),
+        "wall_seconds".into(),
         json!(ck.wall_before() + start.elapsed().as_secs_f64()),
     );
     RunResult {
@@ -288,23 +288,14 @@ fn common_summary(sc: &Scene, warnings: &[String]) -> Map<String, Value> {
     sum
 }
 
-fn snapshot<const D: usize>(
-    sim: &Sim<D>,
-    out: Option<&Path>,
-    every: u64,
-    tag: &str,
-) -> Result<(), SphError> {
-    if let Some(dir) = out
-        && every > 0
-        && sim.steps.is_multiple_of(every)
-    {
-        let path: PathBuf = dir.join(format!("snap{tag}_{:07}.vtk", sim.steps));
-        write_vtk(&path, &sim.p, sim.material.rho_s(), sim.t)?;
-    }
-    Ok(())
+/// The snapshots of the sub-run `tag` of `sc` into `out` (`[output] snapshot_every`,
+/// `snapshot_format`; docs/sph.md, "Snapshots").
+fn snapshots(sc: &Scene, out: Option<&Path>, tag: &str) -> Snapshots {
+    let (every, format) = sc.output.snapshots();
+    Snapshots::new(out, every, format, tag)
 }
 
-/// Run a validated scene; VTK snapshots go to `out` when the scene asks.
+/// Run a validated scene; snapshots go to `out` when the scene asks.
 pub fn run(sc: &Scene, out: Option<&Path>) -> Result<RunResult, SphError> {
     run_with(sc, out, &mut Checkpointer::disabled())
 }
@@ -367,7 +358,7 @@ fn unconfined<const D: usize>(
     let y_init = fresh_yield(&mat, u.phi);
     let (fu, eu) = units(D);
     let mut series = Series::new(&[
-        "t_s",
+        "time_s",
         "strain",
         &format!("axial_force_{fu}"),
         "nominal_stress_Pa",
@@ -393,6 +384,8 @@ fn unconfined<const D: usize>(
         ck.restore(&mut sim, st)?;
         (series, plateau, plateau_p, f_acc, nacc) = (s, a, b, f, n);
     }
+    let mut snaps = snapshots(sc, out, "");
+    snaps.begin(&sim)?;
     loop {
         checkpoint_if_due(ck, &sim, || {
             (state_of(&sim), &series, &plateau, &plateau_p, f_acc, nacc)
@@ -426,11 +419,12 @@ fn unconfined<const D: usize>(
                 plateau_p.push(axial);
             }
         }
-        snapshot(&sim, out, sc.output.vtk_every, "")?;
+        snaps.after_step(&sim)?;
         if done {
             break;
         }
     }
+    snaps.end(&sim)?;
     // Plateau = volume-mean axial stress of the gauge section (the mirror-wall pair force
     // under-reads the traction by a few per cent at h = 1.3Δx; reported separately).
     let plateau_pa = mean(&plateau_p);
@@ -485,7 +479,7 @@ fn die<const D: usize>(
     let phi_bar = |sim: &Sim<D>| mass / (rho_s * area * (sim.walls[1].pos - sim.walls[0].pos));
     let (fu, eu) = units(D);
     let mut series = Series::new(&[
-        "t_s",
+        "time_s",
         "mean_phi",
         "piston_stress_Pa",
         "floor_stress_Pa",
@@ -533,6 +527,8 @@ fn die<const D: usize>(
         ) = (s, r, pr, l, res, mx);
         (fp_acc, ff_acc, nacc) = acc;
     }
+    let mut snaps = snapshots(sc, out, "");
+    snaps.begin(&sim)?;
     loop {
         checkpoint_if_due(ck, &sim, || {
             (
@@ -599,7 +595,7 @@ fn die<const D: usize>(
                 residual_phi = Some(phi);
             }
         }
-        snapshot(&sim, out, sc.output.vtk_every, "")?;
+        snaps.after_step(&sim)?;
         if loading && phi >= d.phi_target {
             loading = false;
             sim.walls[1].vel = d.piston_speed_m_s;
@@ -614,6 +610,7 @@ fn die<const D: usize>(
             break;
         }
     }
+    snaps.end(&sim)?;
     let e = dg::energies(&sim.p);
     let mut sum = common_summary(sc, &warnings);
     sum.insert("phi0".into(), json!(d.phi0));
@@ -665,7 +662,7 @@ fn brazilian<const D: usize>(
     let rho0 = b.phi * rho_s;
     let centre = |sim: &Sim<D>, i: usize| (sim.p.x[i] - c).norm() < 0.15 * r;
     let mut series = Series::new(&[
-        "t_s",
+        "time_s",
         "displacement_m",
         "load_N_per_m",
         "apparent_tensile_stress_Pa",
@@ -688,6 +685,8 @@ fn brazilian<const D: usize>(
         ck.restore(&mut sim, st)?;
         (series, peak, centre_yield, f_acc, nacc) = (s, pk, cy, f, n);
     }
+    let mut snaps = snapshots(sc, out, "");
+    snaps.begin(&sim)?;
     loop {
         checkpoint_if_due(ck, &sim, || {
             (state_of(&sim), &series, peak, centre_yield, f_acc, nacc)
@@ -716,11 +715,12 @@ fn brazilian<const D: usize>(
                 ms[(1, 1)],
             ]);
         }
-        snapshot(&sim, out, sc.output.vtk_every, "")?;
+        snaps.after_step(&sim)?;
         if done {
             break;
         }
     }
+    snaps.end(&sim)?;
     // Failure pattern: plastic strain at the centre versus under the platens.
     let mean_eps = |sel: &dyn Fn(usize) -> bool| {
         let v: Vec<f64> = (0..sim.p.n_free)
@@ -793,7 +793,7 @@ fn impact<const D: usize>(
     let mut sum = Map::new();
     let mut series = Series::new(&[
         "case",
-        "t_s",
+        "time_s",
         "com_y_m",
         "com_vy_m_s",
         &format!("wall_force_{fu}"),
@@ -860,6 +860,8 @@ fn impact<const D: usize>(
             sum = serde_json::from_str(&js).map_err(json_err)?;
             (all_warnings, series, steps_before) = (w, s, before);
         }
+        let mut snaps = snapshots(sc, out, &tag);
+        snaps.begin(&sim)?;
         loop {
             let step = steps_before + sim.steps;
             ck.heartbeat(step, sim.t);
@@ -921,7 +923,7 @@ fn impact<const D: usize>(
                     e.compaction,
                 ]);
             }
-            snapshot(&sim, out, sc.output.vtk_every, &tag)?;
+            snaps.after_step(&sim)?;
             // Separated by more than one support: the bounce is over.
             if t_release.is_some() && ymin - sim.walls[0].pos > support {
                 stop_reason = "separated";
@@ -940,6 +942,7 @@ fn impact<const D: usize>(
                 break;
             }
         }
+        snaps.end(&sim)?;
         steps_before += sim.steps;
         let (_, vc) = dg::com(&sim.p);
         let e = dg::energies(&sim.p);
@@ -987,13 +990,13 @@ fn impact<const D: usize>(
             json!(groups.get(1).copied().unwrap_or(0.0) / mass),
         );
         put("fragments", json!(groups.len()));
-        put("n_particles", json!(n));
+        put("particles", json!(n));
         put("steps", json!(sim.steps));
     }
     // The per-case keys carry a case suffix: none of them is a common key.
     sum.extend(common_summary(sc, &all_warnings));
     sum.insert(
-        "runtime_s".into(),
+        "wall_seconds".into(),
         json!(ck.wall_before() + start.elapsed().as_secs_f64()),
     );
     Ok(RunResult {
@@ -1033,7 +1036,7 @@ fn shear<const D: usize>(
     let st0 = strengths_at(&mat, sh.phi).expect("scenes use the Sirono material");
     let (fu, eu) = units(D);
     let mut series = Series::new(&[
-        "t_s",
+        "time_s",
         "shear_strain",
         "wall_shear_stress_Pa",
         "gauge_shear_stress_Pa",
@@ -1058,6 +1061,8 @@ fn shear<const D: usize>(
         (series, plateau_gauge, plateau_wall) = (s, g, w);
         (f_acc, ft_acc, nacc) = acc;
     }
+    let mut snaps = snapshots(sc, out, "");
+    snaps.begin(&sim)?;
     loop {
         checkpoint_if_due(ck, &sim, || {
             (
@@ -1099,11 +1104,12 @@ fn shear<const D: usize>(
                 plateau_wall.push(tau_wall);
             }
         }
-        snapshot(&sim, out, sc.output.vtk_every, "")?;
+        snaps.after_step(&sim)?;
         if done {
             break;
         }
     }
+    snaps.end(&sim)?;
     let expected = st0.yield_y / 3f64.sqrt();
     let e = dg::energies(&sim.p);
     let mut sum = common_summary(sc, &warnings);

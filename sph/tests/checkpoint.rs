@@ -191,7 +191,7 @@ fn bits(r: &RunResult) -> Vec<Vec<u64>> {
         .collect()
 }
 
-/// Same series bits and summary values (the wall-clock key `runtime_s` excepted).
+/// Same series bits and summary values (the wall-clock key `wall_seconds` excepted).
 fn assert_same(a: &RunResult, b: &RunResult, what: &str) {
     assert_eq!(a.series.header, b.series.header, "{what}: series header");
     assert_eq!(
@@ -203,7 +203,7 @@ fn assert_same(a: &RunResult, b: &RunResult, what: &str) {
     let keys = |r: &RunResult| {
         r.summary
             .keys()
-            .filter(|k| *k != "runtime_s")
+            .filter(|k| *k != "wall_seconds")
             .cloned()
             .collect::<Vec<_>>()
     };
@@ -461,7 +461,8 @@ dim = 2"#;
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// An edited material table counts as an edited scene: its hash is part of the identity.
+/// An edited material table counts as an edited scene: the hashes of the table and of its
+/// sidecar are part of the identity.
 #[test]
 fn the_material_table_is_part_of_the_scene_identity() {
     use dustcal_sph::material::MaterialTable;
@@ -483,7 +484,20 @@ fn the_material_table_is_part_of_the_scene_identity() {
     let b = scene_identity(&sc).unwrap();
     assert_eq!(
         dustcal_persist::container::differences(&a, &b, 5),
-        vec!["material_table_fnv1a64"]
+        vec!["material_sidecar_fnv1a64", "material_table_fnv1a64"]
+    );
+    // The sidecar alone (provenance: measured φ ranges decide extrapolation) counts too.
+    let side = dustcal_persist::sidecar_path(&table);
+    let edited = std::fs::read_to_string(&side).unwrap().replacen(
+        "\"description\"",
+        "\"edited\": 1, \"description\"",
+        1,
+    );
+    std::fs::write(&side, edited).unwrap();
+    let c = scene_identity(&sc).unwrap();
+    assert_eq!(
+        dustcal_persist::container::differences(&b, &c, 5),
+        vec!["material_sidecar_fnv1a64"]
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

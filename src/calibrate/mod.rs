@@ -10,9 +10,11 @@
 //! 4. `table`: the material table for SPH, tabulated from the fits over the measured φ range;
 //! 5. `sph`: the SPH scenes under the shear models A–D, driven by this run's table and by
 //!    the published laws;
-//! 6. `figure-sweeps`: the sweeps that only the figures read (interaction, energy, sample size,
+//! 6. `pictures`: a tensile and a shear run that write their first and last trajectory
+//!    frames, drawn by the report as pictures of the grains (`[pictures]`);
+//! 7. `figure-sweeps`: the sweeps that only the figures read (interaction, energy, sample size,
 //!    cake types, grain radius), after the SPH comparison so the table does not wait for them;
-//! 7. `report`: `REPORT.md` with figures (`dustcal_report`).
+//! 8. `report`: `REPORT.md` with figures (`dustcal_report`).
 //!
 //! Resumable stage by stage and run by run: a finished run (its `summary.json`) is never
 //! rerun, an interrupted one continues from its checkpoint; fits, table and report are
@@ -20,6 +22,7 @@
 //! which profile and revision, and the wall and CPU time of every stage.
 
 pub mod fits;
+pub mod pictures;
 pub mod profile;
 pub mod sph;
 pub mod warnings;
@@ -32,7 +35,7 @@ use anyhow::{Context, bail};
 use dustcal_report::manifest::{Manifest, SweepRecord};
 
 use crate::progress::{Mode, Progress, cpu_seconds, short_duration, utc_now};
-use crate::sweep::{SweepFile, SweepOptions};
+use crate::sweep::{RunSpec, SweepFile, SweepJob, SweepOptions, SweepReport};
 pub use profile::Profile;
 
 /// Options of [`calibrate`].
@@ -125,6 +128,10 @@ pub fn calibrate(opts: &CalibrateOptions) -> anyhow::Result<Finish> {
         }
         None => None,
     };
+    let picture_runs = match &prof.pictures {
+        Some(p) => pictures::load(p).with_context(|| format!("profile {}", prof.profile.name))?,
+        None => Vec::new(),
+    };
     let out = &opts.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let _lock = dustcal_persist::RunLock::acquire(out)
@@ -209,6 +216,16 @@ pub fn calibrate(opts: &CalibrateOptions) -> anyhow::Result<Finish> {
             });
         }
     }
+    if !picture_runs.is_empty() {
+        plan.push(Stage {
+            name: "pictures".into(),
+            expected_s: prof
+                .pictures
+                .as_ref()
+                .and_then(|p| p.expected_minutes)
+                .map(|m| m * 60.0),
+        });
+    }
     if has(SweepSet::Figures) {
         plan.push(Stage {
             name: SweepSet::Figures.stage().into(),
@@ -267,6 +284,7 @@ pub fn calibrate(opts: &CalibrateOptions) -> anyhow::Result<Finish> {
             &st.name,
             &prof,
             &sweeps,
+            &picture_runs,
             sph_plan.as_ref(),
             opts,
             threads,
@@ -381,6 +399,7 @@ fn run_stage(
     name: &str,
     prof: &Profile,
     sweeps: &[(String, SweepFile)],
+    picture_runs: &[RunSpec],
     sph_plan: Option<&sph::Plan>,
     opts: &CalibrateOptions,
     threads: usize,
@@ -419,49 +438,29 @@ fn run_stage(
         let jobs = sweeps
             .iter()
             .map(|(n, f)| {
-                let mut j = crate::sweep::SweepJob::of(f, out.join("sweeps").join(n))?;
+                let mut j = SweepJob::of(f, out.join("sweeps").join(n))?;
                 j.label = n.clone();
                 Ok(j)
             })
             .collect::<Result<Vec<_>, crate::error::InputError>>()?;
-        let sopts = SweepOptions {
-            threads: Some(threads),
-            quiet: opts.quiet,
-            max_new_runs: None,
-            label: Some(cx.label.to_string()),
-            prior_s: cx.prior_s,
-            after_s: Some(cx.after_s),
-        };
-        let reports = crate::sweep::run_sweeps(&jobs, &sopts, opts.checkpoint)?;
-        let units: usize = reports.iter().map(|r| r.total).sum();
-        let done: usize = reports.iter().map(|r| r.skipped + r.ran).sum();
-        if reports.iter().any(|r| !r.interrupted.is_empty()) {
-            return Ok(StageOutcome::Interrupted { units, done });
+        let (outcome, _) = run_queue(&jobs, opts, threads, &cx)?;
+        if matches!(outcome, StageOutcome::Done { .. }) {
+            for (n, f) in sweeps {
+                warnings::update(out, n, f)?;
+            }
         }
-        let failed: Vec<String> = jobs
-            .iter()
-            .zip(&reports)
-            .flat_map(|(j, r)| {
-                r.failed
-                    .iter()
-                    .map(move |(d, e)| format!("{}/{} ({e})", j.label, d.display()))
-            })
-            .collect();
-        if !failed.is_empty() {
-            bail!(
-                "{} run(s) failed: {}; see their error.txt, then rerun to retry them",
-                failed.len(),
-                failed.join("; ")
-            );
-        }
-        for (n, f) in sweeps {
-            warnings::update(out, n, f)?;
-        }
-        let ran: usize = reports.iter().map(|r| r.ran).sum();
-        return Ok(StageOutcome::Done {
-            units,
-            note: format!("{} already done, {ran} ran", units - ran),
-        });
+        return Ok(outcome);
+    }
+    if name == "pictures" {
+        // The grain runs of the pictures, through the queue of the sweeps (skip and resume
+        // as there); the report draws their trajectories.
+        let jobs = [SweepJob {
+            file: None,
+            runs: picture_runs.to_vec(),
+            out: out.join(pictures::DIR),
+            label: pictures::DIR.into(),
+        }];
+        return Ok(run_queue(&jobs, opts, threads, &cx)?.0);
     }
     if name == "fits" {
         let recs = fits::run(prof, out)?;
@@ -527,6 +526,55 @@ fn run_stage(
         });
     }
     unreachable!("stage {name} is not planned")
+}
+
+/// Runs (or resumes) a queue of grain runs (the sweeps of a stage, the pictures) with the
+/// stage's progress lines: the stage is interrupted when a run was, fails naming every
+/// failed run, and is done otherwise.
+fn run_queue(
+    jobs: &[SweepJob<'_>],
+    opts: &CalibrateOptions,
+    threads: usize,
+    cx: &Stagectx<'_>,
+) -> anyhow::Result<(StageOutcome, Vec<SweepReport>)> {
+    let sopts = SweepOptions {
+        threads: Some(threads),
+        quiet: opts.quiet,
+        max_new_runs: None,
+        label: Some(cx.label.to_string()),
+        prior_s: cx.prior_s,
+        after_s: Some(cx.after_s),
+    };
+    let reports = crate::sweep::run_sweeps(jobs, &sopts, opts.checkpoint)?;
+    let units: usize = reports.iter().map(|r| r.total).sum();
+    let done: usize = reports.iter().map(|r| r.skipped + r.ran).sum();
+    if reports.iter().any(|r| !r.interrupted.is_empty()) {
+        return Ok((StageOutcome::Interrupted { units, done }, reports));
+    }
+    let failed: Vec<String> = jobs
+        .iter()
+        .zip(&reports)
+        .flat_map(|(j, r)| {
+            r.failed
+                .iter()
+                .map(move |(d, e)| format!("{}/{} ({e})", j.label, d.display()))
+        })
+        .collect();
+    if !failed.is_empty() {
+        bail!(
+            "{} run(s) failed: {}; see their error.txt, then rerun to retry them",
+            failed.len(),
+            failed.join("; ")
+        );
+    }
+    let ran: usize = reports.iter().map(|r| r.ran).sum();
+    Ok((
+        StageOutcome::Done {
+            units,
+            note: format!("{} already done, {ran} ran", units - ran),
+        },
+        reports,
+    ))
 }
 
 /// Where a calibration of `profile` lands by default.

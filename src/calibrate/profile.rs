@@ -37,6 +37,11 @@
 //! file = "sph/scenes/simple-shear.toml"
 //! observable = "plateau_shear_stress_Pa"
 //! set = { "numerics.dx_m" = 2.0e-4 }
+//!
+//! [pictures]                        # optional: grain runs drawn as pictures in the report
+//! tensile = "scenes/picture-tensile.toml"   # output in DIR/pictures/tensile
+//! shear = "scenes/picture-shear.toml"       # output in DIR/pictures/shear
+//! expected_minutes = 1.8
 //! ```
 
 use std::collections::BTreeMap;
@@ -178,6 +183,34 @@ fn default_models() -> Vec<String> {
     ["A", "B", "C", "D"].map(String::from).to_vec()
 }
 
+/// `[pictures]`: a tensile and a shear run whose first and last trajectory frames the
+/// report draws (`grain-pictures`). Scene paths are relative to the working directory (the
+/// repository root), as every file path of a profile.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PicturesStage {
+    /// A tensile scene with `[output] trajectory_every` (runs into `DIR/pictures/tensile`).
+    #[serde(default)]
+    pub tensile: Option<PathBuf>,
+    /// A shear scene with `[output] trajectory_every` (runs into `DIR/pictures/shear`).
+    #[serde(default)]
+    pub shear: Option<PathBuf>,
+    /// Wall minutes of both runs here (the stage's ETA before a run finished).
+    #[serde(default)]
+    pub expected_minutes: Option<f64>,
+}
+
+impl PicturesStage {
+    /// The runs of the stage: (name, which is also the experiment kind and the directory
+    /// under `DIR/pictures`, scene file).
+    pub fn runs(&self) -> Vec<(&'static str, &Path)> {
+        [("tensile", &self.tensile), ("shear", &self.shear)]
+            .into_iter()
+            .filter_map(|(n, f)| f.as_deref().map(|f| (n, f)))
+            .collect()
+    }
+}
+
 /// A calibration profile file.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -194,6 +227,8 @@ pub struct Profile {
     pub table: Option<TableStage>,
     #[serde(default)]
     pub sph: Option<SphStage>,
+    #[serde(default)]
+    pub pictures: Option<PicturesStage>,
     /// Where it was read from (not a key).
     #[serde(skip)]
     pub path: PathBuf,
@@ -354,6 +389,22 @@ impl Profile {
                         "two scenes have this name",
                     ));
                 }
+            }
+        }
+        if let Some(p) = &self.pictures {
+            if p.runs().is_empty() {
+                return Err(InputError::invalid(
+                    "pictures",
+                    "name a `tensile` or a `shear` scene, or remove [pictures]",
+                ));
+            }
+            if let Some(m) = p.expected_minutes
+                && !(m.is_finite() && m >= 0.0)
+            {
+                return Err(InputError::invalid(
+                    "pictures.expected_minutes",
+                    "must be a number of minutes ≥ 0",
+                ));
             }
         }
         Ok(())

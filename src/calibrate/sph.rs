@@ -181,14 +181,14 @@ impl Plan {
             let res = crate::parallel::pool_of(threads, "sph.threads")?
                 .install(|| dustcal_sph::scenes::run(&sc, Some(&dir)))
                 .with_context(|| format!("sph scene {name}, {src}, model {m}"))?;
-            write_run(&dir, &res)?;
+            write_run(&dir, &res, &sc)?;
             dustcal_persist::write_atomic(
                 &inputs_path,
                 serde_json::to_string_pretty(&inputs)?.as_bytes(),
             )?;
             let wall = res
                 .summary
-                .get("runtime_s")
+                .get("wall_seconds")
                 .and_then(Value::as_f64)
                 .unwrap_or(f64::NAN);
             let mut what = format!("{src}/{m} done in {}", short_duration(wall));

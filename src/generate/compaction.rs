@@ -17,7 +17,6 @@
 //! centres in the centre bounding box shrunk by 2r ([`observe::phi_bulk_of`]); `box` =
 //! N V_p / V_interior of the wall box (the original `main_compactor` criterion).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -1255,17 +1254,33 @@ fn write_targets_csv(
     reports: &[TargetReport],
     material: &Material,
 ) -> Result<(), RunError> {
-    let mut out = Vec::new();
     let nm = |x: f64| x / CM_PER_NM;
-    let _ = writeln!(
-        out,
-        "# static compaction targets (dustcal {}); phi_reached by the stop measure with the walls in place; expansion = surface bounding-box volume after/before - 1 once the walls are removed; delta0 = {:.4} nm",
-        env!("CARGO_PKG_VERSION"),
+    let mut out = dustcal_persist::Table::new(&[
+        "target_phi",
+        "phi_reached",
+        "phi_bulk",
+        "phi_box",
+        "n_c",
+        "max_wall_pressure_Pa",
+        "max_overlap_nm",
+        "steps",
+        "stabilised",
+        "wall_pressure_stabilised_Pa",
+        "n_c_final",
+        "max_overlap_final_nm",
+        "expansion_raw",
+        "phi_fixed_after_raw",
+        "expansion_stabilised",
+        "phi_fixed_after_stabilised",
+        "file",
+    ]);
+    out.describe(format!(
+        "static compaction targets; phi_reached by the stop measure with the walls in place; expansion = surface bounding-box volume after/before - 1 once the walls are removed; delta0 = {:.4} nm",
         nm(material.pair.delta0)
-    );
-    let _ = writeln!(
-        out,
-        "target_phi [-],phi_reached [-],phi_bulk [-],phi_box [-],n_c [-],max_wall_pressure [Pa],max_overlap [nm],steps [-],stabilised [-],wall_pressure_stabilised [Pa],n_c_final [-],max_overlap_final [nm],expansion_raw [-],phi_fixed_after_raw [-],expansion_stabilised [-],phi_fixed_after_stabilised [-],file"
+    ));
+    out.meta.insert(
+        "dustcal_version".into(),
+        serde_json::Value::from(env!("CARGO_PKG_VERSION")),
     );
     let e = |x: &Option<Expansion>| {
         x.map_or((f64::NAN, f64::NAN), |e| {
@@ -1275,31 +1290,32 @@ fn write_targets_csv(
     for t in reports {
         let (er, pr) = e(&t.expansion_raw);
         let (es, ps) = e(&t.expansion_stabilised);
-        let _ = writeln!(
-            out,
-            "{},{:.6},{:.6},{:.6},{:.4},{:.4e},{:.4},{},{},{:.4e},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{}",
-            t.target_phi,
-            t.phi_reached,
-            t.phi_bulk,
-            t.phi_box,
-            t.n_c,
-            t.max_wall_pressure_pa,
-            nm(t.max_overlap_cm),
-            t.steps,
-            t.stabilised,
-            t.stabilisation.map_or(f64::NAN, |o| o.max_wall_pressure_pa),
-            t.n_c_final,
-            nm(t.max_overlap_final_cm),
-            er,
-            pr,
-            es,
-            ps,
+        out.push(vec![
+            format!("{}", t.target_phi),
+            format!("{:.6}", t.phi_reached),
+            format!("{:.6}", t.phi_bulk),
+            format!("{:.6}", t.phi_box),
+            format!("{:.4}", t.n_c),
+            format!("{:.4e}", t.max_wall_pressure_pa),
+            format!("{:.4}", nm(t.max_overlap_cm)),
+            t.steps.to_string(),
+            u8::from(t.stabilised).to_string(),
+            format!(
+                "{:.4e}",
+                t.stabilisation.map_or(f64::NAN, |o| o.max_wall_pressure_pa)
+            ),
+            format!("{:.4}", t.n_c_final),
+            format!("{:.4}", nm(t.max_overlap_final_cm)),
+            format!("{er:.6}"),
+            format!("{pr:.6}"),
+            format!("{es:.6}"),
+            format!("{ps:.6}"),
             t.file
                 .as_ref()
-                .map_or(String::new(), |f| f.display().to_string())
-        );
+                .map_or(String::new(), |f| f.display().to_string()),
+        ]);
     }
-    crate::io::atomic::write_atomic(path, &out).map_err(|e| RunError::Io {
+    out.write(path).map_err(|e| RunError::Io {
         path: path.to_path_buf(),
         source: e,
     })

@@ -13,7 +13,6 @@ pub mod relax;
 pub mod slice;
 mod spec_de;
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use indicatif::ProgressBar;
@@ -536,8 +535,8 @@ impl Default for SweepConfig {
     }
 }
 
-/// Maps out the φ–n_c relation of every method ([P] Fig. 1); writes a CSV (units in the
-/// header) atomically when `csv` is given. Rows come in a fixed order.
+/// Maps out the φ–n_c relation of every method ([P] Fig. 1); writes a CSV (with its
+/// sidecar, `docs/outputs.md`) atomically when `csv` is given. Rows come in a fixed order.
 pub fn phi_nc_sweep(
     material: &Material,
     config: &SweepConfig,
@@ -658,36 +657,44 @@ pub fn phi_nc_sweep(
         }
     }
     if let Some(path) = csv {
-        let mut out = Vec::new();
-        let _ = writeln!(
-            out,
-            "# phi-n_c map of the sample generators (dustcal {}); material {}, r = {} um",
-            env!("CARGO_PKG_VERSION"),
-            material.params.name,
-            material.params.radius_um
-        );
-        let _ = writeln!(
-            out,
-            "method,variant,m1 [-],m2 [-],occupancy [-],grains [-],seed [-],phi_bulk [-],n_c_bulk [-],n_c_all [-],phi_characteristic [-]"
+        let mut t = dustcal_persist::Table::new(&[
+            "method",
+            "variant",
+            "m1",
+            "m2",
+            "occupancy",
+            "grains",
+            "seed",
+            "phi_bulk",
+            "n_c_bulk",
+            "n_c_all",
+            "phi_characteristic",
+        ]);
+        t.describe(format!(
+            "phi-n_c map of the sample generators; material {}, r = {} um",
+            material.params.name, material.params.radius_um
+        ));
+        t.describe("phi_bulk, n_c_bulk: filling factor and coordination number inside the measuring cuboid (2r inset); n_c_all: over every grain; phi_characteristic: N V_p over the volume of the characteristic radius (docs/generators.md); occupancy: lattice site occupancy (NaN for other methods)");
+        t.meta.insert(
+            "dustcal_version".into(),
+            serde_json::Value::from(env!("CARGO_PKG_VERSION")),
         );
         for w in &rows {
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{},{},{},{:.6},{:.6},{:.6},{:.6}",
-                w.method,
-                w.variant,
-                w.m1,
-                w.m2,
-                w.occupancy,
-                w.grains,
-                w.seed,
-                w.phi,
-                w.n_c_bulk,
-                w.n_c_all,
-                w.phi_characteristic
-            );
+            t.push(vec![
+                w.method.to_string(),
+                w.variant.clone(),
+                format!("{}", w.m1),
+                format!("{}", w.m2),
+                dustcal_persist::number(w.occupancy),
+                w.grains.to_string(),
+                w.seed.to_string(),
+                format!("{:.6}", w.phi),
+                format!("{:.6}", w.n_c_bulk),
+                format!("{:.6}", w.n_c_all),
+                format!("{:.6}", w.phi_characteristic),
+            ]);
         }
-        crate::io::atomic::write_atomic(path, &out)
+        t.write(path)
             .map_err(|e| InputError::file(path, format!("cannot write the sweep CSV: {e}")))?;
     }
     Ok(rows)

@@ -13,7 +13,7 @@
 //! rbd = [40.0, 20000]   # footprint edge [µm], grains; omit to skip RBD
 //! seeds = [1]
 //! ```
-//! [`run_phi_nc`] writes `OUT/phi_nc.csv` (units in the header) and `OUT/summary.json`.
+//! [`run_phi_nc`] writes `OUT/phi_nc.csv` (with its sidecar `phi_nc.meta.json`) and `OUT/summary.json`.
 
 use std::path::Path;
 use std::time::Instant;
