@@ -12,8 +12,9 @@ use crate::laws::{PHI_1, PHI_2};
 use crate::models::Model;
 use crate::table::{ColumnSource, MaterialTable, PublishedSet, parse_phi_grid, write_atomic};
 
-/// Version of the JSON written by `dustcal fit --json`.
-pub const FIT_JSON_FORMAT_VERSION: u32 = 1;
+/// Version of the JSON written by `dustcal fit --json` (2: residual keys `observed_Pa`,
+/// `fitted_Pa`; version 1 wrote `_pa`, still read).
+pub const FIT_JSON_FORMAT_VERSION: u32 = 2;
 
 /// Model names accepted on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -126,7 +126,16 @@ fn fit_rows(c: &Calibration, s: &mut String) -> Result<(), ReportError> {
                 .map(|a| {
                     a.iter()
                         .map(|r| {
-                            (num(r, "observed_pa") - num(r, "fitted_pa")) / num(r, "fitted_pa")
+                            // `_Pa` keys; fit files of format 1 wrote `_pa`.
+                            let key = |k: &str| {
+                                let v = num(r, &format!("{k}_Pa"));
+                                if v.is_nan() {
+                                    num(r, &format!("{k}_pa"))
+                                } else {
+                                    v
+                                }
+                            };
+                            (key("observed") - key("fitted")) / key("fitted")
                         })
                         .collect()
                 })

@@ -79,8 +79,10 @@ pub struct Residual {
     /// Filling factor (dimensionless).
     pub phi: f64,
     /// Measured strength (Pa).
+    #[serde(rename = "observed_Pa", alias = "observed_pa")]
     pub observed_pa: f64,
     /// Model strength (Pa).
+    #[serde(rename = "fitted_Pa", alias = "fitted_pa")]
     pub fitted_pa: f64,
     /// (observed − fitted) √wᵢ: in units of the point's standard error when
     /// weighted; in Pa when unweighted.
