@@ -145,7 +145,8 @@ impl Trajectory {
             self.frame(sim, out, true)?;
         } else if self.bond_frames_every > 0 && !self.last_frame_has_bonds {
             // The last frame was a trajectory frame without bonds: its bonds now.
-            let text = self.bonds_text(sim);
+            // The bonds belong to the grain frame already written.
+            let text = self.bonds_text(sim, &sim.bonds(), self.frames.saturating_sub(1));
             self.bonds_bytes = append(&out.join(BONDS_FILE), &text, self.bonds_bytes)?;
             self.bond_frames += 1;
             self.last_frame_has_bonds = true;
@@ -173,7 +174,7 @@ impl Trajectory {
         let with_bonds = self.bond_frames_every > 0
             && (last || self.frames.is_multiple_of(self.bond_frames_every));
         if with_bonds {
-            let text = self.bonds_text_of(sim, &bonds);
+            let text = self.bonds_text(sim, &bonds, self.frames);
             self.bonds_bytes = append(&out.join(BONDS_FILE), &text, self.bonds_bytes)?;
             self.bond_frames += 1;
         }
@@ -186,11 +187,11 @@ impl Trajectory {
 
     /// The header keys every frame of both files carries: time, step, frame index, units
     /// and the position of every wall.
-    fn header_keys(&self, sim: &Simulation, s: &mut String) {
+    fn header_keys(&self, sim: &Simulation, frame: u64, s: &mut String) {
         let _ = write!(
             s,
-            "Time={:e} time_s={:e} step={} frame={} length_unit=um",
-            sim.time, sim.time, sim.steps, self.frames
+            "Time={:e} time_s={:e} step={} frame={frame} length_unit=um",
+            sim.time, sim.time, sim.steps
         );
         for w in &sim.walls {
             let p = w.position / CM_PER_UM;
@@ -220,7 +221,7 @@ impl Trajectory {
         s.push_str(
             "Properties=species:S:1:pos:R:3:velo:R:3:omega:R:3:force:R:3:radius:R:1:n_c:I:1:broken:I:1 ",
         );
-        self.header_keys(sim, &mut s);
+        self.header_keys(sim, self.frames, &mut s);
         let _ = writeln!(
             s,
             " velocity_unit=m/s omega_unit=rad/s force_unit=N contacts={} broken_since_last_frame={}",
@@ -243,25 +244,17 @@ impl Trajectory {
         s
     }
 
-    /// Bonds of the last frame (when the run ends on a frame that did not write them).
-    fn bonds_text(&self, sim: &Simulation) -> String {
-        let bonds = sim.bonds();
-        // The header's frame index is that of the grain frame the bonds belong to.
-        let mut me = self.clone();
-        me.frames = self.frames.saturating_sub(1);
-        me.bonds_text_of(sim, &bonds)
-    }
-
     /// The extended-XYZ text of one bond frame: an entry per contact at the midpoint of
     /// the two centres, with the grain indices (0-based, as in `trajectory.xyz`), the
-    /// centre distance and the stretch d − 2r (negative: compressed).
-    fn bonds_text_of(&self, sim: &Simulation, bonds: &[[u32; 2]]) -> String {
+    /// centre distance and the stretch d − 2r (negative: compressed); `frame` is the index of
+    /// the grain frame they belong to.
+    fn bonds_text(&self, sim: &Simulation, bonds: &[[u32; 2]], frame: u64) -> String {
         let r = sim.material.radius;
         let mut s = String::with_capacity(96 * (bonds.len() + 2));
         let _ = writeln!(s, "{}", bonds.len());
         lattice(sim, &mut s);
         s.push_str("Properties=species:S:1:pos:R:3:grain_i:I:1:grain_j:I:1:distance_um:R:1:stretch_nm:R:1 ");
-        self.header_keys(sim, &mut s);
+        self.header_keys(sim, frame, &mut s);
         s.push('\n');
         for &[i, j] in bonds {
             let (a, b) = (sim.pos[i as usize], sim.pos[j as usize]);
