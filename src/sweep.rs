@@ -431,15 +431,26 @@ impl SweepFile {
 
 /// Whether a run is done: its summary exists and parses, and the resolved scene written
 /// beside it (if any: runs of older builds have none) is the scene the sweep asks for now. A
-/// run whose scene changed (an edited sweep file) is run again.
+/// run whose scene changed (an edited sweep file) is run again. The stored scene is read
+/// back and resolved with this build's defaults before the comparison, so a build that adds
+/// a setting (written into every resolved scene with its default) does not rerun finished
+/// runs whose scene it leaves as it was.
 pub fn run_is_done(dir: &Path, scene: &Scene) -> bool {
     let finished = std::fs::read(dir.join("summary.json"))
         .ok()
         .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
         .is_some();
+    let path = dir.join(crate::run::SCENE_FILE);
     finished
-        && match std::fs::read_to_string(dir.join(crate::run::SCENE_FILE)) {
-            Ok(t) => Some(t) == crate::run::resolved_scene_text(scene),
+        && match std::fs::read_to_string(&path) {
+            Ok(t) => {
+                let now = crate::run::resolved_scene_text(scene);
+                Some(&t) == now.as_ref()
+                    || Scene::parse(&t, &path)
+                        .ok()
+                        .and_then(|stored| crate::run::resolved_scene_text(&stored))
+                        == now
+            }
             Err(_) => true,
         }
 }

@@ -152,3 +152,34 @@ fn shipped_sweeps_are_valid() {
     }
     assert!(n >= 9, "the paper's sweeps ship: {n}");
 }
+
+/// A finished run stays finished when a later build adds a setting: its stored scene lacks
+/// the new key, and read back with today's defaults it is the scene the sweep asks for. A
+/// changed value in the stored scene still makes it a new run.
+#[test]
+fn a_run_stays_done_when_a_build_adds_a_default() {
+    use dustcal::sweep::run_is_done;
+    let f = SweepFile::parse(SWEEP, Path::new("resume-test.toml")).unwrap();
+    let run = f.runs().unwrap().remove(0);
+    let out = dir("done-check");
+    std::fs::create_dir_all(&out).unwrap();
+    let text = dustcal::run::resolved_scene_text(&run.scene).unwrap();
+    std::fs::write(out.join("summary.json"), "{}").unwrap();
+    let stored = |t: &str| std::fs::write(out.join(dustcal::run::SCENE_FILE), t).unwrap();
+    stored(&text);
+    assert!(run_is_done(&out, &run.scene));
+    // An older build wrote no `bond_frames_every` (its default, 0, is what the scene has).
+    let older: String = text
+        .lines()
+        .filter(|l| !l.starts_with("bond_frames_every"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_ne!(older, text, "the resolved scene names bond_frames_every");
+    stored(&older);
+    assert!(run_is_done(&out, &run.scene));
+    // The same scene with another seed is another run.
+    let reseeded = text.replacen(&format!("seed = {}", run.scene.scene.seed), "seed = 999", 1);
+    assert_ne!(reseeded, text, "the resolved scene names its seed");
+    stored(&reseeded);
+    assert!(!run_is_done(&out, &run.scene));
+}
