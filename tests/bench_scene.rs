@@ -82,6 +82,16 @@ fn bench_scene_reports_positive_speeds_and_consistent_counts() {
     // ms per step and grain-steps/s describe the same timing.
     let gs = get("particles") / (1e-3 * get("ms_per_step"));
     assert!((gs / get("grain_steps_per_second") - 1.0).abs() < 1e-9);
+    // ns per grain-step is the inverse of grain-steps/s.
+    assert!((get("ns_per_grain_step") * 1e-9 * get("grain_steps_per_second") - 1.0).abs() < 1e-9);
+    // The cake at rest stays together: no contact made or broken, every state finite.
+    // BAM places its grains touching (d = 2r), so they settle into the JKR equilibrium
+    // overlap and move a little: the fastest grain after 60 steps, measured 8.9 mm/s;
+    // bound 3 cm/s.
+    assert_eq!(s.0["state_finite"], serde_json::Value::Bool(true));
+    assert_eq!((get("contacts_made"), get("contacts_broken")), (0.0, 0.0));
+    let v_max = get("max_speed_m_s");
+    assert!(v_max.is_finite() && v_max < 0.03, "max speed {v_max} m/s");
     // Peak RSS is at least the RSS after the build.
     if cfg!(target_os = "linux") {
         assert!(get("peak_rss_bytes") >= get("peak_rss_build_bytes"));

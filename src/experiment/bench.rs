@@ -250,11 +250,29 @@ impl Driver for Bench {
         s.set("grain_steps_per_second", gs);
         s.set("contact_steps_per_second", gs * contacts / n.max(1.0));
         s.set("ms_per_step", 1e3 * t / steps);
+        // Time per grain-step, the figure compared across cake sizes.
+        let grain_steps = (n * steps).max(1.0);
+        s.set("ns_per_grain_step", 1e9 * t / grain_steps);
         if let Some(cpu) = self.cpu_seconds {
             // Process CPU time (all threads, 10 ms ticks) per timed step: less sensitive
             // than the wall time to other processes on a shared machine.
             s.set("cpu_ms_per_step", 1e3 * cpu / steps);
+            s.set("cpu_ns_per_grain_step", 1e9 * cpu / grain_steps);
         }
+        // Stability of the stepped cake: contact events over the whole run and the fastest
+        // grain at the end (a cake at rest that stays stable keeps both near zero).
+        s.set("contacts_made", sim.ledger.contacts_made);
+        s.set("contacts_broken", sim.ledger.contacts_broken);
+        let v_max = sim.vel.iter().map(|v| v.norm()).fold(0.0, f64::max);
+        s.set("max_speed_m_s", v_max * 1e-2);
+        s.set(
+            "state_finite",
+            sim.pos
+                .iter()
+                .chain(&sim.vel)
+                .chain(&sim.omega)
+                .all(|v| v.iter().all(|c| c.is_finite())),
+        );
         s.set("timed_steps", p.steps);
         s.set("timed_seconds", t);
         s.set("warmup_steps", p.warmup_steps);
