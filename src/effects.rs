@@ -1,11 +1,13 @@
 //! The set of effects a scene calls for, and the choice of the force kernel specialised
 //! for exactly that set (docs/engine.md "Effects a scene calls for").
 //!
-//! The tangential springs, normal damping, glue and the energy ledger are compile-time
+//! The tangential springs, normal damping and the energy ledger are compile-time
 //! parameters of the pair and wall kernels ([`crate::kernel`]): one `match` per step
-//! picks the monomorphised kernel, so a disabled effect has no code in the inner loop,
-//! no per-contact state (its arrays have length zero) and no diagnostics. Gravity, walls
-//! and snapshots are per-step (not per-contact) effects and cost nothing when off.
+//! picks the monomorphised kernel, so a disabled one has no code in the inner loop,
+//! no per-contact state (its arrays have length zero) and no diagnostics. Glue is a
+//! run-time branch per pair (`Option<Glue>`, read by every pair; κ = 1 without it) and
+//! has no per-contact state of its own. Gravity, walls and snapshots are per-step (not
+//! per-contact) effects and cost nothing when off.
 
 use serde::{Deserialize, Serialize};
 

@@ -660,6 +660,32 @@ enum Pass {
     Step,
 }
 
+/// Lengths of the per-contact state arrays ([`Simulation::state_lengths`]). Which arrays
+/// exist follows [`Layout::of`]: pointers with rolling or sliding, the wall anchor with
+/// sliding, twist angles with twisting, stored overlaps with damping, previous damping
+/// forces with damping and the ledger, previous κ (pairs) and force scales (walls) with
+/// the ledger, torque slots with any spring. Glue has no array of its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StateLengths {
+    pub pair_candidates: usize,
+    pub pair_pointers: usize,
+    pub pair_twist: usize,
+    pub pair_stored: usize,
+    pub pair_damp_force: usize,
+    pub pair_kappa: usize,
+    /// Far pairs (their force slots exist with every effect set).
+    pub far_pairs: usize,
+    pub far_torque: usize,
+    pub wall_candidates: usize,
+    pub wall_pointers: usize,
+    pub wall_anchor: usize,
+    pub wall_twist: usize,
+    pub wall_stored: usize,
+    pub wall_damp_force: usize,
+    pub wall_scale: usize,
+    pub wall_torque: usize,
+}
+
 /// A grain simulation.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Simulation {
@@ -870,6 +896,30 @@ impl Simulation {
             self.pairs.twist.len(),
             self.pairs.stored.len(),
         ]
+    }
+
+    /// Lengths of every per-contact state array of the pair and wall lists: zero for the
+    /// arrays of a disabled effect, the candidate count otherwise.
+    pub fn state_lengths(&self) -> StateLengths {
+        let (p, w) = (&self.pairs, &self.wall_list);
+        StateLengths {
+            pair_candidates: p.len(),
+            pair_pointers: p.ptr.len(),
+            pair_twist: p.twist.len(),
+            pair_stored: p.stored.len(),
+            pair_damp_force: p.damp_force.len(),
+            pair_kappa: p.kappa.len(),
+            far_pairs: p.far_force.len(),
+            far_torque: p.far_torque.len(),
+            wall_candidates: w.len(),
+            wall_pointers: w.ptr.len(),
+            wall_anchor: w.anchor.len(),
+            wall_twist: w.twist.len(),
+            wall_stored: w.stored.len(),
+            wall_damp_force: w.damp_force.len(),
+            wall_scale: w.scale.len(),
+            wall_torque: w.torque.len(),
+        }
     }
 
     pub fn is_prescribed(&self, k: usize) -> bool {

@@ -6,6 +6,12 @@ use crate::error::InputError;
 /// Sets `path` (dotted, e.g. `experiment.push.speed_cm_s`) in `t` to `v`, creating the
 /// tables on the way.
 pub fn set_path(t: &mut toml::Table, path: &str, v: toml::Value) -> Result<(), InputError> {
+    if path.split('.').any(str::is_empty) {
+        return Err(InputError::invalid(
+            format!("set.{path}"),
+            "has an empty key: a dotted path names a key between every two dots",
+        ));
+    }
     let mut parts = path.split('.').peekable();
     let mut cur = t;
     while let Some(k) = parts.next() {

@@ -14,8 +14,10 @@ use dustcal_persist::Table;
 use serde::Deserialize;
 use serde_json::Value;
 
+use crate::engine::time_step;
 use crate::error::{InputError, RunError};
 use crate::io::atomic::write_atomic;
+use crate::material::Material;
 use crate::overrides::{apply, set_path};
 use crate::progress::{Mode, Progress, short_duration};
 use crate::scene::{Experiment, Scene};
@@ -286,8 +288,73 @@ impl SweepFile {
                 "the sweep sets each run's [scene] (name and seed): remove it",
             ));
         }
+        s.check_points()?;
+        s.check_distinct()?;
         s.check_runs()?;
         Ok(s)
+    }
+
+    /// Every point's φ label is a filling factor in (0, 1): it names the run directories
+    /// and the table rows, and `phi_path` writes it into the scene.
+    fn check_points(&self) -> Result<(), InputError> {
+        for m in &self.methods {
+            if let Some((k, p)) = m
+                .points
+                .iter()
+                .enumerate()
+                .find(|(_, p)| !(p.phi.is_finite() && p.phi > 0.0 && p.phi < 1.0))
+            {
+                return Err(InputError::invalid(
+                    format!("methods.{}.points[{k}].phi", m.name),
+                    format!("{} is not a filling factor in (0, 1)", p.phi),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Every run has a directory of its own. A seed, a method or variant name (as the
+    /// directory spells it) or a point's φ label (to the three decimals of the directory
+    /// name) given twice would run one directory twice and count it twice in the tables.
+    fn check_distinct(&self) -> Result<(), InputError> {
+        fn repeated<T: PartialEq + Clone>(v: &[T]) -> Option<T> {
+            v.iter()
+                .enumerate()
+                .find(|(k, x)| v[..*k].contains(x))
+                .map(|(_, x)| x.clone())
+        }
+        let twice = |key: String, what: String| {
+            Err(InputError::invalid(
+                key,
+                format!("{what} appears twice: each run needs a directory of its own"),
+            ))
+        };
+        if let Some(x) = repeated(&self.sweep.seeds) {
+            return twice("sweep.seeds".into(), format!("seed {x}"));
+        }
+        for (name, p) in &self.profiles {
+            if let Some(x) = p.seeds.as_deref().and_then(repeated) {
+                return twice(format!("profiles.{name}.seeds"), format!("seed {x}"));
+            }
+        }
+        let methods: Vec<String> = self.methods.iter().map(|m| slug(&m.name)).collect();
+        if let Some(x) = repeated(&methods) {
+            return twice("methods".into(), format!("the method directory `{x}`"));
+        }
+        let variants: Vec<String> = self.variants.iter().map(|v| slug(&v.name)).collect();
+        if let Some(x) = repeated(&variants) {
+            return twice("variants".into(), format!("the variant directory `{x}`"));
+        }
+        for m in &self.methods {
+            let labels: Vec<String> = m.points.iter().map(|p| format!("{:.3}", p.phi)).collect();
+            if let Some(x) = repeated(&labels) {
+                return twice(
+                    format!("methods.{}.points", m.name),
+                    format!("the φ label {x}"),
+                );
+            }
+        }
+        Ok(())
     }
 
     /// Every run of the selected profile validates, and there is at least one.
@@ -395,6 +462,9 @@ impl SweepFile {
                         scene.validate().map_err(|e| {
                             InputError::invalid(format!("run {name}"), e.to_string())
                         })?;
+                        check_run_start(&scene).map_err(|e| {
+                            InputError::invalid(format!("run {name}"), e.to_string())
+                        })?;
                         let dir = PathBuf::from("runs")
                             .join(slug(&m.name))
                             .join(slug(&v.name))
@@ -427,6 +497,19 @@ impl SweepFile {
             _ => "other",
         }
     }
+}
+
+/// The checks a run makes of its scene before it builds anything
+/// (`run::run_scene_with`): the material, Δt against the spring periods and the sample
+/// generator's parameters. A sweep makes them when it expands, so that a run that would
+/// fail at its start stops the sweep before any run starts.
+fn check_run_start(scene: &Scene) -> Result<(), InputError> {
+    let material = Material::new(scene.material.clone())?;
+    time_step(&material, scene.integrator.dt_fraction)?;
+    if let Some(g) = &scene.sample {
+        g.validate(&material)?;
+    }
+    Ok(())
 }
 
 /// Whether a run is done: its summary exists and parses, and the resolved scene written
@@ -502,7 +585,10 @@ impl<'a> SweepJob<'a> {
 /// Runs (or resumes) several sweeps from one queue of runs, so that the workers stay busy
 /// across the end of one sweep and the start of the next; then writes each sweep's tables
 /// and `sweep.json`. The workers take `opts.threads` (default: the first file's `threads`;
-/// 0 = one per core).
+/// 0 = one per core). A run that cannot write because the file system is full or
+/// read-only (or a file passes the size limit) stops the sweep: no further run starts, no
+/// table is written, and the error names the file, says what to do and that the finished
+/// runs are kept.
 pub fn run_sweeps(
     jobs: &[SweepJob<'_>],
     opts: &SweepOptions,
@@ -580,9 +666,15 @@ pub fn run_sweeps(
     };
     // Runs in flight now and at most (`runs_in_flight_max` in sweep.json).
     let (in_flight, in_flight_max) = (AtomicUsize::new(0), AtomicUsize::new(0));
+    // The first write that failed because the file system is full or read-only (or the file
+    // passed the size limit): (sweep, file, error). No run starts after it, since each
+    // would compute up to its first write and fail the same way.
+    let storage = std::sync::Mutex::new(None::<(usize, PathBuf, std::io::Error)>);
+    let storage_failed = std::sync::atomic::AtomicBool::new(false);
     let run_one = |k: usize, r: &RunSpec| {
-        if crate::checkpoint::interrupted() {
-            // Ctrl-C: start nothing new; the runs in flight write their checkpoints.
+        if crate::checkpoint::interrupted() || storage_failed.load(Ordering::SeqCst) {
+            // Ctrl-C, or a full or read-only file system: start nothing new; the runs in
+            // flight write their checkpoints (or fail at their next write).
             return;
         }
         let now = in_flight.fetch_add(1, Ordering::SeqCst) + 1;
@@ -595,13 +687,28 @@ pub fn run_sweeps(
                 p.install(
                     || match crate::run::run_scene_with(&r.scene, &dir, &run_opts) {
                         Err(RunError::Interrupted { .. }) => Ok(false),
-                        Err(e) => Err(e.to_string()),
+                        Err(e) => {
+                            if let RunError::Io { path, source } = &e
+                                && storage_is_unusable(source.kind())
+                            {
+                                storage_failed.store(true, Ordering::SeqCst);
+                                let copy = std::io::Error::new(source.kind(), source.to_string());
+                                storage.lock().expect("no poisoned lock").get_or_insert((
+                                    k,
+                                    path.clone(),
+                                    copy,
+                                ));
+                            }
+                            Err(e.to_string())
+                        }
                         Ok(_) => Ok(true),
                     },
                 )
             });
         match result {
             Ok(true) => {
+                // A run that failed before and finished now: its old error no longer holds.
+                let _ = std::fs::remove_file(dir.join("error.txt"));
                 ran[k].fetch_add(1, Ordering::Relaxed);
             }
             Ok(false) => {
@@ -649,6 +756,21 @@ pub fn run_sweeps(
         })
     })?;
     pb.finish("");
+    // Stopped by a full or read-only file system: no tables (they are written when the
+    // sweep completes); the finished runs stay, and the same command resumes the others.
+    if let Some((k, path, source)) = storage.into_inner().expect("no poisoned lock") {
+        let kept = skipped[k] + ran[k].load(Ordering::Relaxed);
+        return Err(RunError::Io {
+            path,
+            source: std::io::Error::new(
+                source.kind(),
+                format!(
+                    "{source}; the sweep stopped before starting its other runs: its {kept} finished run(s) are kept in {}, and the same command skips them and resumes the rest",
+                    jobs[k].out.display()
+                ),
+            ),
+        });
+    }
     let mut failed = failed.into_inner().expect("no poisoned lock");
     let mut interrupted = interrupted.into_inner().expect("no poisoned lock");
     let mut reports = Vec::new();
@@ -693,6 +815,16 @@ pub fn run_sweeps(
     }
     drop(locks);
     Ok(reports)
+}
+
+/// Whether a write that failed with `kind` fails for every run of a sweep alike: the file
+/// system is full, over its quota or read-only, or the file passed the size limit.
+fn storage_is_unusable(kind: std::io::ErrorKind) -> bool {
+    use std::io::ErrorKind as K;
+    matches!(
+        kind,
+        K::StorageFull | K::QuotaExceeded | K::FileTooLarge | K::ReadOnlyFilesystem
+    )
 }
 
 /// Mean, sample standard deviation (0 for one value) and count of the finite values.

@@ -4,8 +4,10 @@
 //! into the output directory.
 //!
 //! The cases are in tables below: grain scenes (`dustcal run` / `generate`), sample
-//! files, SPH scenes (`dustcal sph`) and strength tables (`dustcal fit`). Cases that
-//! currently fail the check are in `known_gaps` (ignored, with the reason).
+//! files, SPH scenes (`dustcal sph`), sweep files (`dustcal sweep`) and strength tables
+//! (`dustcal fit`). Every case is run; none is ignored.
+
+mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -41,6 +43,14 @@ kind = "generate"
 "#;
 
 const SPH_SCENE: &str = include_str!("../sph/scenes/die-compaction.toml");
+
+/// A valid sweep: one lattice point, two seeds, one variant and a `quick` profile (small
+/// enough to finish in seconds should a broken copy of it be accepted and run).
+fn sweep_text() -> String {
+    common::lattice_tensile_sweep("bad-sweep", &[1, 2], 1, [4.0, 5.0, 4.0], 0.003, &[0.6])
+        + "\n[[variants]]\nname = \"kappa2\"\nset = { \"effects.glue.kappa_max\" = 2.0 }\n\n\
+           [profiles.quick]\nseeds = [1]\n"
+}
 
 const TABLE: &str = "phi,strength_Pa,strength_std_Pa,runs\n\
 0.2,500,50,4\n0.3,1200,100,4\n0.4,2500,200,4\n0.45,3100,300,4\n";
@@ -97,6 +107,16 @@ fn sph_scene(name: &'static str, text: impl Into<Vec<u8>>, expect: &[&'static st
         "scene.toml",
         text,
         &["sph", "scene.toml", "--out", "OUT"],
+        expect,
+    )
+}
+
+fn sweep_file(name: &'static str, text: impl Into<Vec<u8>>, expect: &[&'static str]) -> Case {
+    case(
+        name,
+        "sweep.toml",
+        text,
+        &["sweep", "sweep.toml", "--out", "OUT"],
         expect,
     )
 }
@@ -523,6 +543,170 @@ fn sph_cases() -> Vec<Case> {
     ]
 }
 
+fn sweep_cases() -> Vec<Case> {
+    let sweep = sweep_text();
+    let s = |from: &str, to: &str| edit(&sweep, from, to);
+    let kappa = "\"effects.glue.kappa_max\" = 2.0";
+    // The one [[methods]] table with its point.
+    let method = "[[methods]]\nname = \"lattice\"\nphi_path = \"sample.target_phi\"\n\
+                  [[methods.points]]\nphi = 0.6\n";
+    vec![
+        sweep_file(
+            "sweep: malformed toml",
+            s("[sweep]", "[sweep"),
+            &["sweep.toml", "TOML parse error"],
+        ),
+        sweep_file(
+            "sweep: unknown key",
+            s("seeds = [1, 2]", "seedz = [1, 2]"),
+            &["seedz", "expected one of", "seeds"],
+        ),
+        sweep_file(
+            "sweep: unknown top-level table",
+            format!("{sweep}\n[sweeep]\nname = \"x\"\n"),
+            &["sweeep", "expected one of", "sweep"],
+        ),
+        sweep_file(
+            "sweep: unknown profile key",
+            s("[profiles.quick]\nseeds", "[profiles.quick]\nseedz"),
+            &["seedz", "expected one of", "seeds"],
+        ),
+        sweep_file(
+            "sweep: wrong type for the seeds",
+            s("seeds = [1, 2]", "seeds = \"1\""),
+            &["seeds", "invalid type", "expected a sequence"],
+        ),
+        sweep_file(
+            "sweep: wrong type for φ",
+            s("phi = 0.6", "phi = \"0.6\""),
+            &["phi", "invalid type"],
+        ),
+        sweep_file(
+            "sweep: negative seed",
+            s("seeds = [1, 2]", "seeds = [-1, 2]"),
+            &["seeds = [-1, 2]", "expected u64"],
+        ),
+        sweep_file(
+            "sweep: negative threads",
+            s("threads = 1", "threads = -1"),
+            &["threads", "expected usize"],
+        ),
+        sweep_file(
+            "sweep: no seeds",
+            s("seeds = [1, 2]", "seeds = []"),
+            &["sweep.seeds", "at least one seed"],
+        ),
+        sweep_file(
+            "sweep: a seed twice",
+            s("seeds = [1, 2]", "seeds = [1, 2, 1]"),
+            &["sweep.seeds", "seed 1 appears twice"],
+        ),
+        sweep_file(
+            "sweep: a profile's seed twice",
+            s(
+                "[profiles.quick]\nseeds = [1]",
+                "[profiles.quick]\nseeds = [3, 3]",
+            ),
+            &["profiles.quick.seeds", "seed 3 appears twice"],
+        ),
+        sweep_file(
+            "sweep: NaN φ",
+            s("phi = 0.6", "phi = nan"),
+            &["methods.lattice.points[0].phi", "NaN", "(0, 1)"],
+        ),
+        sweep_file(
+            "sweep: φ above 1",
+            s("phi = 0.6", "phi = 1.5"),
+            &["methods.lattice.points[0].phi", "1.5", "(0, 1)"],
+        ),
+        sweep_file(
+            "sweep: zero φ",
+            s("phi = 0.6", "phi = 0.0"),
+            &["methods.lattice.points[0].phi", "(0, 1)"],
+        ),
+        sweep_file(
+            "sweep: two points with one φ label",
+            s("phi = 0.6", "phi = 0.6\n[[methods.points]]\nphi = 0.6001"),
+            &["methods.lattice.points", "0.600 appears twice"],
+        ),
+        sweep_file(
+            "sweep: a variant twice",
+            format!("{sweep}\n[[variants]]\nname = \"kappa2\"\n"),
+            &["variants", "kappa2", "appears twice"],
+        ),
+        sweep_file(
+            "sweep: empty methods",
+            format!("methods = []\n{}", s(method, "")),
+            &["methods", "at least one [[methods]]"],
+        ),
+        sweep_file(
+            "sweep: a method without points",
+            s("[[methods.points]]\nphi = 0.6\n", "points = []\n"),
+            &["methods", "at least one [[methods.points]]"],
+        ),
+        sweep_file(
+            "sweep: override path through a number",
+            s(kappa, "\"sample.size_um.x\" = 2.0"),
+            &["set.sample.size_um.x", "`size_um` is not a table"],
+        ),
+        sweep_file(
+            "sweep: override of an unknown scene key",
+            s(kappa, "\"sample.sizeum\" = 2.0"),
+            &["run lattice/kappa2/phi0.600/s1", "sizeum", "size_um"],
+        ),
+        sweep_file(
+            "sweep: override path with an empty key",
+            s(kappa, "\"effects..kappa_max\" = 2.0"),
+            &["set.effects..kappa_max", "empty key"],
+        ),
+        sweep_file(
+            "sweep: NaN override",
+            s(kappa, "\"effects.glue.kappa_max\" = nan"),
+            &["run lattice/kappa2/phi0.600/s1", "effects.glue.kappa_max"],
+        ),
+        sweep_file(
+            "sweep: φ path through a number",
+            s(
+                "phi_path = \"sample.target_phi\"",
+                "phi_path = \"sample.size_um.phi\"",
+            ),
+            &["set.sample.size_um.phi", "not a table"],
+        ),
+        sweep_file(
+            "sweep: a scene table in the base",
+            format!("{sweep}\n[base.scene]\nname = \"x\"\n"),
+            &["base.scene", "remove it"],
+        ),
+        sweep_file(
+            "sweep: a profile that does not exist",
+            s("threads = 1", "threads = 1\nprofile = \"paper\""),
+            &["sweep.profile", "paper", "quick"],
+        ),
+        sweep_file(
+            "sweep: a profile keeping a method that does not exist",
+            s(
+                "[profiles.quick]\n",
+                "[profiles.quick]\nmethods = [\"bam\"]\n",
+            ),
+            &["profiles.quick.methods", "bam"],
+        ),
+        case(
+            "sweep: --profile that does not exist",
+            "sweep.toml",
+            sweep.as_str(),
+            &["sweep", "sweep.toml", "--out", "OUT", "--profile", "paper"],
+            &["--profile", "paper"],
+        ),
+        case(
+            "sweep: sweep file does not exist",
+            "sweep.toml",
+            sweep.as_str(),
+            &["sweep", "nope.toml", "--out", "OUT"],
+            &["nope.toml", "cannot read"],
+        ),
+    ]
+}
+
 fn fit_cases() -> Vec<Case> {
     vec![
         fit_table(
@@ -732,6 +916,15 @@ fn bad_sample_files_fail_clearly() {
 #[test]
 fn bad_sph_scenes_fail_clearly() {
     check_all(&sph_cases(), &scratch(), 200);
+}
+
+/// The broken sweeps fail at parsing or expansion, before any run starts; the unbroken
+/// one parses and expands (so each failure is the edit's).
+#[test]
+fn bad_sweep_files_fail_clearly() {
+    let good = dustcal::sweep::SweepFile::parse(&sweep_text(), Path::new("sweep.toml")).unwrap();
+    assert_eq!(good.runs().unwrap().len(), 2);
+    check_all(&sweep_cases(), &scratch(), 600);
 }
 
 #[test]

@@ -541,3 +541,201 @@ fn fuzzing_reaches_its_special_values_and_the_engine() {
         "too few fuzzed scenes stepped: {reached:?}"
     );
 }
+
+// ---------------------------------------------------------------------------------------
+// Sweep files.
+
+/// Valid sweep files to mutate: two shipped ones (profiles with seeds, point filters,
+/// `set`, `method_set`, per-point `profile_set`, method samples) and two small ones (a
+/// `phi_path`, variants, `variant_set`, two methods).
+const SWEEP_FILES: [&str; 4] = [
+    include_str!("../sweeps/tensile-bam.toml"),
+    include_str!("../sweeps/shear.toml"),
+    r#"[sweep]
+name = "fuzz-lattice"
+seeds = [1, 2]
+threads = 1
+[base.sample]
+method = "lattice"
+size_um = [4.0, 5.0, 4.0]
+[base.experiment]
+kind = "tensile"
+pull_distance_um = 0.003
+pull_ramp_um = 0.0
+window_steps = 20
+side_walls = false
+push = { distance_radii = 0.002, speed_cm_s = 1.0 }
+[[methods]]
+name = "lattice"
+phi_path = "sample.target_phi"
+[[methods.points]]
+phi = 0.6
+[[methods.points]]
+phi = 0.7
+[[variants]]
+name = "kappa2"
+set = { "effects.glue.kappa_max" = 2.0 }
+[[variants]]
+name = "kappa3"
+set = { "effects.glue.kappa_max" = 3.0, "material.normal_modifier" = 2.0 }
+[profiles.quick]
+seeds = [1]
+variant_set.kappa3 = { "integrator.dt_fraction" = 0.02 }
+"#,
+    r#"[sweep]
+name = "fuzz-compression"
+seeds = [3]
+profile = "small"
+[base.experiment]
+kind = "compression"
+wall_speed_cm_s = 10.0
+phi_stop = 0.5
+phi_grid = [0.2, 0.3, 0.4, 0.5]
+[[methods]]
+name = "bam"
+sample = { method = "bam", migration = "random", particles = 300, m1 = 1.0, m2 = 0.0 }
+points = [{ phi = 0.3, set = { "sample.m2" = 0.5 } }, { phi = 0.4 }]
+[[methods]]
+name = "rbd"
+sample = { method = "rbd", footprint_x_um = 10.0, footprint_z_um = 10.0, particles = 200 }
+points = [{ phi = 0.2, profile_set = { small = { "sample.particles" = 100 } } }]
+[profiles.small]
+seeds = [1, 2]
+points = [0.3, 0.2]
+set = { "experiment.wall_speed_cm_s" = 20.0 }
+"#,
+];
+
+/// How far a fuzzed sweep file got.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SweepReached {
+    /// Not UTF-8, not TOML or not a sweep file.
+    Unparsed,
+    /// Parsed as TOML into the sweep's tables, then refused by a check with a message
+    /// that names a key (`key: problem`).
+    Refused,
+    /// Accepted and expanded into runs, each checked.
+    Expanded,
+}
+
+/// Parses a sweep file and expands it under its own profile and every other: never a
+/// panic; a refusal is a message naming the key; every accepted expansion is a non-empty
+/// list of runs with distinct directories whose scenes pass the checks a run starts with
+/// (the scene's own, the material, Δt, the generator) and read back from their resolved
+/// text (what a finished run stores beside its summary).
+fn drive_sweep(bytes: &[u8]) -> SweepReached {
+    let Ok(text) = std::str::from_utf8(bytes) else {
+        return SweepReached::Unparsed;
+    };
+    let origin = Path::new("fuzz.toml");
+    let file = match dustcal::sweep::SweepFile::parse(text, origin) {
+        Ok(f) => f,
+        // Errors of the TOML reader name the file and quote the line.
+        Err(e) if e.to_string().starts_with("fuzz.toml: not a valid sweep") => {
+            return SweepReached::Unparsed;
+        }
+        Err(e) => {
+            let msg = e.to_string();
+            let (key, problem) = msg.split_once(": ").unwrap_or(("", ""));
+            assert!(
+                !key.is_empty() && !problem.is_empty(),
+                "a refusal without a key: {msg}"
+            );
+            return SweepReached::Refused;
+        }
+    };
+    // Parsing expanded the file's own profile: expanding it again succeeds.
+    let own = file.runs().expect("an accepted sweep expands");
+    check_runs(&file, &own);
+    let profiles: Vec<String> = file.profiles.keys().cloned().collect();
+    for p in profiles {
+        if let Ok(f) = file.clone().with_profile(Some(&p)) {
+            let runs = f.runs().expect("an accepted profile expands");
+            check_runs(&f, &runs);
+        }
+    }
+    SweepReached::Expanded
+}
+
+fn check_runs(file: &dustcal::sweep::SweepFile, runs: &[dustcal::sweep::RunSpec]) {
+    assert!(!runs.is_empty());
+    let mut dirs = std::collections::BTreeSet::new();
+    for r in runs {
+        assert!(
+            dirs.insert(r.dir.clone()),
+            "two runs in {}",
+            r.dir.display()
+        );
+        assert!(r.phi_target.is_finite() && r.phi_target > 0.0 && r.phi_target < 1.0);
+        let seeds = file
+            .profiles
+            .get(file.sweep.profile.as_deref().unwrap_or(""))
+            .and_then(|p| p.seeds.clone())
+            .unwrap_or_else(|| file.sweep.seeds.clone());
+        assert!(seeds.contains(&r.seed), "seed {} of no list", r.seed);
+        let s = &r.scene;
+        s.validate().unwrap();
+        let m = Material::new(s.material.clone()).unwrap();
+        time_step(&m, s.integrator.dt_fraction).unwrap();
+        if let Some(g) = &s.sample {
+            g.validate(&m).unwrap();
+        }
+        let text = dustcal::run::resolved_scene_text(s).expect("the scene writes as TOML");
+        let back =
+            dustcal::scene::Scene::parse(&text, Path::new("scene.toml")).unwrap_or_else(|e| {
+                panic!(
+                    "{}: the resolved scene does not read back: {e}",
+                    r.dir.display()
+                )
+            });
+        assert_eq!(
+            dustcal::run::resolved_scene_text(&back),
+            Some(text),
+            "{}: the resolved scene changes on reading it back",
+            r.dir.display()
+        );
+    }
+}
+
+proptest! {
+    #![proptest_config(config(300))]
+
+    /// The mutations of the scene fuzz (special number tokens at the asserted 3/16 rate,
+    /// arbitrary floats, line and byte edits).
+    #[test]
+    fn sweep_files_parse_and_expand_without_panicking(
+        which in 0..SWEEP_FILES.len(),
+        muts in proptest::collection::vec(mutation(), 1..6),
+    ) {
+        let text = apply(SWEEP_FILES[which].as_bytes(), &muts);
+        let _ = drive_sweep(&text);
+    }
+}
+
+/// The unmutated sweep files expand, and fuzzing reaches every stage: of 400 one-mutation
+/// cases drawn with a fixed seed, at least 30 are refused with a message naming the key
+/// and at least 100 are accepted and expanded.
+#[test]
+fn sweep_fuzzing_reaches_refusals_and_expansions() {
+    for t in SWEEP_FILES {
+        assert_eq!(drive_sweep(t.as_bytes()), SweepReached::Expanded);
+    }
+    let mut runner = TestRunner::new_with_rng(
+        ProptestConfig::default(),
+        TestRng::deterministic_rng(RngAlgorithm::ChaCha),
+    );
+    let strategy = mutation();
+    let cases = 400;
+    let mut reached = std::collections::BTreeMap::new();
+    for k in 0..cases {
+        let m = strategy.new_tree(&mut runner).unwrap().current();
+        let base = SWEEP_FILES[k % SWEEP_FILES.len()];
+        let r = drive_sweep(&apply(base.as_bytes(), &[m]));
+        *reached.entry(format!("{r:?}")).or_insert(0usize) += 1;
+    }
+    let got = |k: &str| reached.get(k).copied().unwrap_or(0);
+    // Measured: 118 expanded, 53 refused, 229 unparsed (most mutations break the TOML or
+    // the sweep's tables); bounds 100 and 30.
+    assert!(got("Refused") >= 30, "{reached:?}");
+    assert!(got("Expanded") >= 100, "{reached:?}");
+}

@@ -173,13 +173,12 @@ fn compact_bam(n: usize, seed: u64) -> Sample {
     bam(&m, &BamParams::new(n, Migration::Center, 1.0, 1.0), seed).unwrap()
 }
 
-const RELEASE_LEDGER_TOL: f64 = 2e-2;
-
-fn check_release(name: &str, r: &ReleaseReport) {
+/// Checks a release with the ledger closing to `tol` of the available energy.
+fn check_release(name: &str, r: &ReleaseReport, tol: f64) {
     report!("{name}: {r:?}");
     assert!(
-        r.ledger_err_rel < RELEASE_LEDGER_TOL,
-        "{name}: ledger error {:.3e} of the available energy",
+        r.ledger_err_rel < tol,
+        "{name}: ledger error {:.3e} of the available energy (bound {tol:e})",
         r.ledger_err_rel
     );
     assert!(r.vmax_release > 0.0, "{name}: nothing moved on release");
@@ -194,14 +193,16 @@ fn compact_lattice_held_and_released_stays_within_the_ledger_bound() {
         "lattice φ = {} not compact",
         r.phi
     );
-    check_release("lattice p=0.79", &r);
+    // Measured 6.8e-3; bound 2e-2.
+    check_release("lattice p=0.79", &r, 2e-2);
 }
 
 #[test]
 fn compact_bam_center_held_and_released_stays_within_the_ledger_bound() {
     let s = compact_bam(120, 5);
     let r = hold_and_release(&s, 3.0, 3000, 12000);
-    check_release("bam center", &r);
+    // Measured 1.6e-3; bound 5e-3.
+    check_release("bam center", &r, 5e-3);
 }
 
 #[test]
@@ -209,9 +210,10 @@ fn compact_bam_center_held_and_released_stays_within_the_ledger_bound() {
 fn hard_compact_samples_released_heavy() {
     for seed in 1..=3 {
         let r = hold_and_release(&compact_lattice(9.0, seed), 5.0, 10_000, 40_000);
-        check_release("lattice 9 µm, 5 δ₀", &r);
+        // Ledger error measured 2.0e-3 … 2.3e-3 over the six runs; bound 6e-3.
+        check_release("lattice 9 µm, 5 δ₀", &r, 6e-3);
         let r = hold_and_release(&compact_bam(500, seed), 5.0, 10_000, 40_000);
-        check_release("bam 500, 5 δ₀", &r);
+        check_release("bam 500, 5 δ₀", &r, 6e-3);
     }
 }
 
@@ -302,10 +304,12 @@ fn check_shot(r: &ShotReport, ledger_tol: f64) {
         "the shot did not reach a deep overlap: {r:?}"
     );
     assert!(
-        r.residual_rel < 1e-12,
+        r.residual_rel < 5e-15,
         "a(δ) residual at the deepest overlap: {r:?}"
     );
-    assert!(r.newton_iterations < jkr::MAX_NEWTON_ITERATIONS, "{r:?}");
+    // From the seed table one step reaches round-off; deep overlaps take more (measured 1
+    // at 44 δ₀ and 8 at 226 δ₀; bound 12, the guard is MAX_NEWTON_ITERATIONS = 60).
+    assert!(r.newton_iterations <= 12, "{r:?}");
     assert!(
         r.e_kin_max_over_input <= 1.0 + 1e-3,
         "kinetic energy above the input: {r:?}"
@@ -315,15 +319,19 @@ fn check_shot(r: &ShotReport, ledger_tol: f64) {
 
 #[test]
 fn grain_shot_into_a_cake_at_10_to_100_m_s_keeps_a_solved_and_energy_bounded() {
+    // Ledger error measured 1.35e-2 and 1.40e-2 of the input energy; bounds 2e-2 and 3e-2.
+    // The a(δ) residual measured 2.9e-16 and 1.1e-16 here, at most 1.8e-15 (140 δ₀) in
+    // the heavy scan (bound 5e-15 in `check_shot`).
     check_shot(&shoot(1.0e3, 1500), 2e-2);
-    check_shot(&shoot(1.0e4, 600), 5e-2);
+    check_shot(&shoot(1.0e4, 600), 3e-2);
 }
 
 #[test]
 #[ignore = "heavy variant (about 20 s)"]
 fn hard_deep_overlap_speed_scan() {
+    // Ledger error measured 1.1e-2 … 3.2e-2 (200 m/s); bound 6e-2.
     for v in [1e3, 2e3, 5e3, 1e4, 2e4] {
-        check_shot(&shoot(v, 4000), 0.1);
+        check_shot(&shoot(v, 4000), 6e-2);
     }
 }
 
@@ -340,22 +348,28 @@ fn double_root_solve_is_accurate_approaching_pull_off() {
         let delta = -c.delta_c * (1.0 - 10f64.powi(-k));
         let (a, it) = jkr::contact_radius_counted(&c, delta);
         assert!(it <= jkr::MAX_NEWTON_ITERATIONS);
+        // Measured at most 2.0e-16 δ₀ over k = 1…16; bound 1e-15.
         let res = (jkr::overlap_from_radius(&c, a) - delta).abs() / c.delta0;
-        assert!(res < 1e-12, "δ = −δ_c(1 − 1e-{k}): residual {res:e}");
-        assert!(
-            a >= c.a_c * (1.0 - 1e-12),
-            "left the stable branch: a = {a}"
+        report!(
+            "double root k = {k}: residual {res:e}, iterations {it}, a/a_c − 1 = {:e}, F/F_c + 5/9 = {:e}",
+            a / c.a_c - 1.0,
+            jkr::force(&c, a) / c.f_c + 5.0 / 9.0
         );
+        assert!(res < 1e-15, "δ = −δ_c(1 − 1e-{k}): residual {res:e}");
+        // The stable branch is a > a_c (measured a/a_c − 1 ≥ 1.6e-8 at k = 16).
+        assert!(a > c.a_c, "left the stable branch: a = {a}");
         let f = jkr::force(&c, a) / c.f_c;
         assert!(
             (f + 5.0 / 9.0).abs() < 2.0 * 10f64.powf(-(k as f64) / 2.0) + 1e-9,
             "k = {k}: F = {f}"
         );
     }
-    // Below −δ_c the solve is clamped to the pull-off point, never NaN.
+    // Below −δ_c the solve is clamped to the pull-off point, never NaN (measured
+    // a/a_c − 1 = −1.1e-16, one rounding; bound 5e-16).
     for d in [-1.0000001, -1.5, -100.0] {
         let a = jkr::contact_radius(&c, d * c.delta_c);
-        assert!((a / c.a_c - 1.0).abs() < 1e-7, "δ = {d} δ_c: a = {a}");
+        report!("clamped δ = {d} δ_c: a/a_c − 1 = {:e}", a / c.a_c - 1.0);
+        assert!((a / c.a_c - 1.0).abs() < 5e-16, "δ = {d} δ_c: a = {a}");
     }
 }
 
@@ -469,7 +483,8 @@ fn contact_hovering_at_pull_off_follows_the_hysteresis_without_flip_flop() {
     assert_eq!((rep.expected_broken, rep.expected_made), (2, 2), "{rep:?}");
     assert_eq!(rep.broken, rep.expected_broken, "{rep:?}");
     assert_eq!(rep.made, rep.expected_made, "{rep:?}");
-    assert!(rep.worst_force_err < 1e-9, "force error {rep:?}");
+    // The engine's force is F(a(δ)) to round-off: measured 6.1e-16 F_c; bound 2e-15.
+    assert!(rep.worst_force_err < 2e-15, "force error {rep:?}");
 }
 
 #[test]
@@ -487,7 +502,200 @@ fn hard_hover_at_pull_off_million_steps() {
     report!("hover 1e6: {rep:?}");
     assert_eq!(rep.broken, rep.expected_broken, "{rep:?}");
     assert_eq!(rep.made, rep.expected_made, "{rep:?}");
-    assert!(rep.worst_force_err < 1e-9, "{rep:?}");
+    assert!(rep.worst_force_err < 2e-15, "{rep:?}");
+}
+
+// ---------------------------------------------------------------------------------------
+// Grazing pairs: two grains passing each other at an impact parameter near 2r.
+
+#[derive(Debug, Default)]
+#[allow(dead_code)] // fields are read through Debug in the reports
+struct GrazeReport {
+    /// Impact parameter b − 2r [δ_c] and relative speed [cm/s].
+    b_minus_2r_dc: f64,
+    speed_cm_s: f64,
+    steps: usize,
+    made: u64,
+    broken: u64,
+    /// Smallest centre distance reached, d_min − 2r [δ_c].
+    d_min_minus_2r_dc: f64,
+    /// Largest |Δp| / (m v) and |ΔL| / (m v b) over the run.
+    momentum_err: f64,
+    angular_momentum_err: f64,
+    /// Largest |E_total(t) − E_total(0)| [F_c δ_c].
+    ledger_err_fcdc: f64,
+    /// Relative speed at the end [cm/s], and whether the pair is still in contact.
+    final_speed_cm_s: f64,
+    bonded_at_end: bool,
+    /// The sliding yield force k_s ξ_crit [F_c] and its work over one step at the
+    /// relative speed, k_s ξ_crit v Δt [F_c δ_c]: the scale of a make or break event's
+    /// ledger error once the slip per step passes ξ_crit.
+    sliding_yield_fc: f64,
+    event_scale_fcdc: f64,
+}
+
+/// Two free grains on parallel lines b apart, approaching at relative speed `speed`
+/// (each at `speed`/2 in the centre-of-mass frame, no spin) from a centre distance just
+/// beyond 2r + δ_c, run until they have passed by 0.3 r (relative) or `max_steps`.
+/// Every step: finite state; the engine's contact state is what the hysteresis gives for
+/// the positions of that step (made when d² < (2r)², broken when d² > (2r + δ_c)², the
+/// kernel's own comparisons on the same positions, so there is no round-off margin), and
+/// the made and broken counts follow it exactly (no flip-flop); momentum and angular
+/// momentum about the origin are kept and the ledger total is recorded. Run on one
+/// thread: two grains are one work chunk, and a two-thread team would only wait at its
+/// barriers.
+fn graze(b_minus_2r_dc: f64, speed: f64, max_steps: usize) -> GrazeReport {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| graze_run(b_minus_2r_dc, speed, max_steps))
+}
+
+fn graze_run(b_minus_2r_dc: f64, speed: f64, max_steps: usize) -> GrazeReport {
+    let m = Material::silicate();
+    let (r, dc) = (m.radius, m.pair.delta_c);
+    let dt = default_dt(&m);
+    let b = 2.0 * r + b_minus_2r_dc * dc;
+    // Start 1.1 (2r + δ_c) apart: out of contact, |x| = √(d² − b²) before the closest
+    // approach; end as far beyond it.
+    let reach = 2.0 * r + dc;
+    let x0 = ((1.1 * reach).powi(2) - b * b).sqrt();
+    let half = 0.5 * x0.max(0.15 * r);
+    let pos = vec![V3::new(-half, -0.5 * b, 0.0), V3::new(half, 0.5 * b, 0.0)];
+    let mut s = Sample::at_rest(m.params.clone(), pos, Provenance::default());
+    // A common drift (the same for both grains, so the relative motion is the graze) so
+    // that the momentum is not zero by symmetry.
+    let drift = V3::new(0.31, 0.17, -0.23) * speed;
+    s.velocities = vec![
+        drift + V3::new(0.5 * speed, 0.0, 0.0),
+        drift - V3::new(0.5 * speed, 0.0, 0.0),
+    ];
+    let steps = ((4.0 * half / (speed * dt)) as usize).min(max_steps);
+    let mut sim = Simulation::new(m.clone(), ledger_effects(), dt, &s).unwrap();
+    assert_eq!(sim.contacts(), 0, "the pair starts apart");
+    let (p0, l0, e0) = (sim.momentum(), sim.angular_momentum(), sim.ledger.total());
+    let (p_scale, l_scale) = (m.mass * speed, m.mass * speed * b);
+    let (touch2, reach2) = (4.0 * r * r, reach * reach);
+    let mut rep = GrazeReport {
+        b_minus_2r_dc,
+        speed_cm_s: speed,
+        steps,
+        d_min_minus_2r_dc: f64::INFINITY,
+        ..Default::default()
+    };
+    let (mut active, mut made, mut broken) = (false, 0u64, 0u64);
+    for k in 0..steps {
+        sim.step()
+            .unwrap_or_else(|e| panic!("b − 2r = {b_minus_2r_dc} δ_c, v = {speed}: step {k}: {e}"));
+        assert!(
+            all_finite(&sim),
+            "b − 2r = {b_minus_2r_dc} δ_c, v = {speed}: step {k}"
+        );
+        let d2 = (sim.pos[0] - sim.pos[1]).norm_squared();
+        if !active && d2 < touch2 {
+            (active, made) = (true, made + 1);
+        } else if active && d2 > reach2 {
+            (active, broken) = (false, broken + 1);
+        }
+        assert_eq!(
+            sim.contacts() == 1,
+            active,
+            "b − 2r = {b_minus_2r_dc} δ_c, v = {speed}: step {k}: d − 2r = {:.6} δ_c, the engine has {} contacts",
+            (d2.sqrt() - 2.0 * r) / dc,
+            sim.contacts()
+        );
+        assert_eq!(
+            (sim.ledger.contacts_made, sim.ledger.contacts_broken),
+            (made, broken),
+            "b − 2r = {b_minus_2r_dc} δ_c, v = {speed}: step {k}"
+        );
+        rep.d_min_minus_2r_dc = rep.d_min_minus_2r_dc.min((d2.sqrt() - 2.0 * r) / dc);
+        rep.momentum_err = rep.momentum_err.max((sim.momentum() - p0).norm() / p_scale);
+        rep.angular_momentum_err = rep
+            .angular_momentum_err
+            .max((sim.angular_momentum() - l0).norm() / l_scale);
+        rep.ledger_err_fcdc = rep
+            .ledger_err_fcdc
+            .max((sim.ledger.total() - e0).abs() / m.energy_unit());
+    }
+    rep.made = made;
+    rep.broken = broken;
+    rep.final_speed_cm_s = (sim.vel[0] - sim.vel[1]).norm();
+    rep.bonded_at_end = active;
+    rep.sliding_yield_fc = m.k_slide * m.xi_slide_crit / m.pair.f_c;
+    rep.event_scale_fcdc = m.k_slide * m.xi_slide_crit * speed * dt / m.energy_unit();
+    rep
+}
+
+/// Impact parameters b − 2r [δ_c]: just inside touch, exactly at touch, just outside,
+/// and just inside the break distance 2r + δ_c.
+const GRAZE_B: [f64; 4] = [-0.01, 0.0, 0.01, 0.99];
+
+/// Grazing pairs at 0.1, 1, 10 and 100 m/s for each impact parameter of [`GRAZE_B`].
+/// - b = 2r − 0.01 δ_c: the chord of d < 2r is 2√(0.04 r δ_c) ≈ 3.6 nm. Up to 10 m/s
+///   (≤ 2 nm per step) a step lands in it and the contact is made once; at 0.1 and 1 m/s
+///   the JKR attraction then captures the pair (bonded at the end, never broken); at
+///   10 m/s the bond stretches to 2r + δ_c and breaks once, the sliding spring at its
+///   limit having slowed the relative motion to 809 cm/s. At 100 m/s a step is 19.6 nm
+///   and the sampled positions skip the chord (d_min − 2r = +0.0014 δ_c): no contact, as
+///   the geometry of the steps says.
+/// - b = 2r, 2r + 0.01 δ_c, 2r + 0.99 δ_c: d ≥ b on the straight lines and a contact is
+///   made only at d < 2r, so none is made, not even within the break distance; the
+///   grains fly on with their velocities unchanged bit for bit.
+///
+/// Momentum and angular momentum are kept to round-off (measured at most 3.6e-15 of
+/// m v and 4.7e-13 of m v b, the latter in free flight over 56 000 steps: positions
+/// rounded each step; bounds 1.5e-14 and 2e-12). The ledger error is the first-order
+/// error of the make and break events (O(F v Δt), `docs/engine.md` "The energy ledger"),
+/// with F up to the sliding yield force k_s ξ_crit = 12.1 F_c once the slip per step
+/// passes ξ_crit, so it grows faster than v: 0.011, 0.97 and 428 F_c δ_c at 0.1, 1 and
+/// 10 m/s (the last 2.5 k_s ξ_crit v Δt over its two events); each speed has its
+/// measured bound (below).
+#[test]
+fn grazing_pairs_make_and_break_contacts_by_the_geometry() {
+    // (relative speed [cm/s], largest ledger error measured over b [F_c δ_c], bound).
+    let speeds = [
+        (10.0, 0.0108, 0.03),
+        (100.0, 0.967, 3.0),
+        (1e3, 428.0, 1300.0),
+        (1e4, 0.0, 0.0),
+    ];
+    for b in GRAZE_B {
+        for (v, measured, bound) in speeds {
+            let rep = graze(b, v, 60_000);
+            report!("graze: {rep:?}");
+            let what = format!("b − 2r = {b} δ_c, v = {v} cm/s");
+            let touches = b < 0.0 && v <= 1e3;
+            if touches {
+                let captured = v <= 100.0;
+                assert_eq!(
+                    (rep.made, rep.broken, rep.bonded_at_end),
+                    (1, u64::from(!captured), captured),
+                    "{what}: {rep:?}"
+                );
+                assert!(rep.final_speed_cm_s < v, "{what}: {rep:?}");
+            } else {
+                assert_eq!((rep.made, rep.broken), (0, 0), "{what}: {rep:?}");
+                // Every step stays beyond 2r, and beyond b: the lines come no closer, and
+                // no step lands exactly at the closest approach.
+                assert!(rep.d_min_minus_2r_dc > b.max(0.0), "{what}: {rep:?}");
+                assert_eq!(
+                    rep.final_speed_cm_s.to_bits(),
+                    v.to_bits(),
+                    "{what}: {rep:?}"
+                );
+                assert_eq!(rep.ledger_err_fcdc, 0.0, "{what}: {rep:?}");
+            }
+            assert!(rep.momentum_err < 1.5e-14, "{what}: {rep:?}");
+            assert!(rep.angular_momentum_err < 2e-12, "{what}: {rep:?}");
+            assert!(
+                rep.ledger_err_fcdc <= bound,
+                "{what}: ledger error {:e} F_c δ_c (measured {measured}, bound {bound}): {rep:?}",
+                rep.ledger_err_fcdc
+            );
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -674,17 +882,14 @@ fn coincident_grains_stop_with_unstable_not_nan() {
         ],
         Provenance::default(),
     );
-    match Simulation::new(m.clone(), ledger_effects(), default_dt(&m), &s) {
-        Err(e) => report!("coincident grains rejected at set-up: {e}"),
-        Ok(mut sim) => {
-            let (k, msg) = step_until_error(&mut sim, 10).expect("coincident grains ran on");
-            report!("coincident grains: step {k}: {msg}");
-            assert!(
-                msg.contains("non-finite") || msg.contains("unstable"),
-                "{msg}"
-            );
-        }
-    }
+    // The set-up accepts the positions (they are finite); the pair's normal is 0/0, so
+    // the first predictor step gives a non-finite position and the step stops there.
+    let mut sim = Simulation::new(m.clone(), ledger_effects(), default_dt(&m), &s)
+        .expect("coincident grains are refused by the first step, not the set-up");
+    let (k, msg) = step_until_error(&mut sim, 10).expect("coincident grains ran on");
+    report!("coincident grains: step {k}: {msg}");
+    assert_eq!(k, 0, "{msg}");
+    assert!(msg.contains("non-finite position"), "{msg}");
 }
 
 /// With a sliding modifier of 10⁻⁴, P_slide is 100× longer while the normal JKR mode is
@@ -763,8 +968,8 @@ fn time_step_limit_covers_stiff_rolling_and_twisting_springs() {
         report!("{mode}: {name} = {shortest:e} s, Δt = {dt:e} s, energy error {worst:e}");
         assert!(all_finite(&sim), "{mode}");
         assert_eq!(sim.contacts(), 6, "{mode}: a bond broke");
-        // Measured 1.8e-3 (rolling) and 2.3e-3 (twisting) of the excitation: bound 4×.
-        assert!(worst < 1e-2, "{mode}: energy error {worst:e} × E_kin(0)");
+        // Measured 1.8e-3 (rolling) and 2.3e-3 (twisting) of the excitation: bound 6e-3.
+        assert!(worst < 6e-3, "{mode}: energy error {worst:e} × E_kin(0)");
     }
 }
 
@@ -900,15 +1105,21 @@ fn glue_plate_motion_is_booked_in_the_ledger() {
         assert_eq!(sim.wall_contacts(), 0);
     }
     let drift = (sim.ledger.total() - t0) / m.energy_unit();
+    report!(
+        "glue plate: drift {drift:e} F_c δ_c, glue work {:e} F_c δ_c",
+        sim.ledger.glue_work / m.energy_unit()
+    );
+    // Round-off: measured −6.4e-14 F_c δ_c; bound 3e-13.
     assert!(
-        drift.abs() < 1e-9,
+        drift.abs() < 3e-13,
         "ledger drift {drift:e} F_c δ_c in 100 steps"
     );
-    // The plate really changed the glued bonds: the booked work is not negligible.
+    // The plate really changed the glued bonds: the booked work is the 7.1e-3 F_c δ_c
+    // that the total drifted by without it (measured 7.117e-3; bounds ±1e-3).
     let w = sim.ledger.glue_work / m.energy_unit();
     assert!(
-        w.abs() > 1e-3,
-        "glue work {w:e} F_c δ_c: the plate did not act"
+        (w - 7.117e-3).abs() < 1e-3,
+        "glue work {w:e} F_c δ_c, measured 7.117e-3"
     );
 }
 
@@ -972,11 +1183,19 @@ fn a_wall_overtaking_a_grain_pushes_it_or_reports_it() {
         let steps = ((4.0 * m.radius / (v * default_dt(&m))) as usize).clamp(400, 20_000);
         let o = overtake(v, 0.0, steps);
         report!("wall at {v:e} cm/s: {o:?}");
-        if let Overtake::Pushed { grain_speed, .. } = o {
-            assert!(
-                grain_speed >= 0.5 * v,
-                "wall {v}: grain left behind at {grain_speed}"
-            );
+        // Up to 1000 m/s (0.33 r per step) the wall pushes the grain, which leaves at
+        // (1 + e) times the wall speed (measured 1.43, 1.43, 1.30, 1.13 from 1 to 1000 m/s;
+        // bounds 1.1–1.5). From 10⁴ m/s (3.3 r per step) the wall is behind the grain's
+        // centre after the first step, and that step fails.
+        match o {
+            Overtake::Pushed { grain_speed, .. } => assert!(
+                v <= 1e5 && (1.1 * v..1.5 * v).contains(&grain_speed),
+                "wall {v:e} cm/s: the grain left at {grain_speed:e} cm/s"
+            ),
+            Overtake::Detected { step, .. } => assert!(
+                v >= 1e6 && step == 0,
+                "wall {v:e} cm/s: reported at step {step}"
+            ),
         }
     }
     // A wall that jumps more than the grain in one step (3.3 r per step) must be caught.
@@ -999,9 +1218,9 @@ fn restitution_against_a_resting_wall_is_frame_independent_and_booked() {
     let r = m.radius;
     // (speed, e measured, ledger gap measured as a share of ½mv²)
     for (v, e_measured, gap) in [
-        (1e2, 0.4277, 3.21e-3),
-        (1e3, 0.4341, 1.88e-2),
-        (1e4, 0.2959, 3.59e-2),
+        (1e2, 0.427_698_8, 3.21e-3),
+        (1e3, 0.434_098_8, 1.88e-2),
+        (1e4, 0.295_850_8, 3.59e-2),
     ] {
         let steps = ((4.0 * r / (v * default_dt(&m))) as usize).clamp(400, 20_000);
         let Overtake::Pushed {
@@ -1020,14 +1239,17 @@ fn restitution_against_a_resting_wall_is_frame_independent_and_booked() {
         let e_rest = sim.vel[0].y / v;
         let e_moving = pushed / v - 1.0;
         report!("{v:e} cm/s: e = {e_rest} (resting wall), {e_moving} (moving wall)");
+        // The frames agree to round-off: measured 4.5e-13 (1 m/s), 1.9e-14, 2.0e-15; bound
+        // 2e-12.
         assert!(
-            (e_rest - e_moving).abs() < 1e-9,
+            (e_rest - e_moving).abs() < 2e-12,
             "{v:e} cm/s: e = {e_rest} against a resting wall, {e_moving} against a moving one"
         );
         assert!(e_rest > 0.0 && e_rest < 1.0, "{v:e} cm/s: e = {e_rest}");
-        // Measured to four digits; a change of the wall contact model moves it.
+        // Measured to seven digits (the runs are deterministic); a change of the wall
+        // contact model or the integrator moves it. Bound 1e-6.
         assert!(
-            (e_rest - e_measured).abs() < 2e-3,
+            (e_rest - e_measured).abs() < 1e-6,
             "{v:e} cm/s: e = {e_rest}, was {e_measured}"
         );
         let l = &sim.ledger;
@@ -1092,8 +1314,13 @@ fn zero_grains_are_refused_and_one_grain_flies_free() {
         sim.step().unwrap();
     }
     let want = v * (steps as f64 * dt);
+    report!(
+        "one grain: position error {:e} of the distance flown",
+        (sim.pos[0] - want).norm() / want.norm()
+    );
+    // x = v t to the rounding of 1000 position updates: measured 1.6e-14; bound 6e-14.
     assert!(
-        (sim.pos[0] - want).norm() <= 1e-12 * want.norm(),
+        (sim.pos[0] - want).norm() <= 6e-14 * want.norm(),
         "{:?}",
         sim.pos[0]
     );

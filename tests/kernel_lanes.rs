@@ -8,8 +8,6 @@
 mod common;
 
 use dustcal::effects::{Damping, Effects, Glue, Spring};
-use dustcal::walls::Wall;
-use nalgebra::Vector3;
 
 /// Bits of positions, velocities and angular velocities after the run, and the pairs
 /// made, broken and finished on the lane path over it.
@@ -26,12 +24,7 @@ fn run(fx: Effects, scalar: bool) -> Outcome {
     dustcal::kernel::prefetch_j_grains(!scalar);
     let mut sim = common::bam_simulation(1200, 5, fx);
     if fx.glue.is_some() {
-        // A glued plate just below the lowest grain: pairs within 8 r of it have κ > 1.
-        let low = sim.pos.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
-        let r = sim.material.radius;
-        let mut plate = Wall::new("bottom", Vector3::new(0.0, low - r, 0.0), Vector3::y()).unwrap();
-        plate.glue = true;
-        sim.set_walls(vec![plate]).unwrap();
+        common::glue_plate_below(&mut sim);
     }
     // Contacts roll, slide, twist past their limits, break and form.
     sim.set_velocities(common::index_kick(sim.len(), 300.0));

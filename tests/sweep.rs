@@ -7,36 +7,17 @@ use std::path::{Path, PathBuf};
 use common::sweep_tables as tables;
 use dustcal::sweep::{SweepFile, SweepOptions, run_sweep};
 
-const SWEEP: &str = r#"
-[sweep]
-name = "resume-test"
-seeds = [1, 2]
-threads = 2
-
-[base.sample]
-method = "lattice"
-size_um = [4.0, 5.0, 4.0]
-
-[base.experiment]
-kind = "tensile"
-pull_distance_um = 0.003
-pull_ramp_um = 0.0
-window_steps = 20
-side_walls = false
-push = { distance_radii = 0.002, speed_cm_s = 1.0 }
-
-[[methods]]
-name = "lattice"
-phi_path = "sample.target_phi"
-[[methods.points]]
-phi = 0.6
-[[methods.points]]
-phi = 0.7
-
-[[variants]]
-name = "kappa2"
-set = { "effects.glue.kappa_max" = 2.0 }
-"#;
+/// Two lattice points, two seeds, the default and a glue variant: 4 runs of ≈ 100 grains.
+fn sweep_text() -> String {
+    common::lattice_tensile_sweep(
+        "resume-test",
+        &[1, 2],
+        2,
+        [4.0, 5.0, 4.0],
+        0.003,
+        &[0.6, 0.7],
+    ) + "\n[[variants]]\nname = \"kappa2\"\nset = { \"effects.glue.kappa_max\" = 2.0 }\n"
+}
 
 fn dir(name: &str) -> PathBuf {
     common::tmp("sweep", name)
@@ -44,7 +25,7 @@ fn dir(name: &str) -> PathBuf {
 
 #[test]
 fn resumed_sweep_gives_the_same_tables() {
-    let f = SweepFile::parse(SWEEP, Path::new("resume-test.toml")).unwrap();
+    let f = SweepFile::parse(&sweep_text(), Path::new("resume-test.toml")).unwrap();
     assert_eq!(f.runs().unwrap().len(), 4);
     let quiet = SweepOptions {
         quiet: true,
@@ -88,7 +69,7 @@ fn resumed_sweep_gives_the_same_tables() {
 /// start the next runs meanwhile (it did: with one thread, every run of a sweep started).
 #[test]
 fn threads_bound_the_runs_in_flight() {
-    let f = SweepFile::parse(SWEEP, Path::new("resume-test.toml")).unwrap();
+    let f = SweepFile::parse(&sweep_text(), Path::new("resume-test.toml")).unwrap();
     for threads in [1, 2] {
         let out = dir(&format!("in-flight-{threads}"));
         let r = run_sweep(
@@ -159,7 +140,7 @@ fn shipped_sweeps_are_valid() {
 #[test]
 fn a_run_stays_done_when_a_build_adds_a_default() {
     use dustcal::sweep::run_is_done;
-    let f = SweepFile::parse(SWEEP, Path::new("resume-test.toml")).unwrap();
+    let f = SweepFile::parse(&sweep_text(), Path::new("resume-test.toml")).unwrap();
     let run = f.runs().unwrap().remove(0);
     let out = dir("done-check");
     std::fs::create_dir_all(&out).unwrap();

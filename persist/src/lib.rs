@@ -12,7 +12,7 @@ pub mod lock;
 pub mod policy;
 pub mod table;
 
-pub use atomic::{sync_dir, write_atomic, write_atomic_with};
+pub use atomic::{explain, remove_stale_temps, sync_dir, write_atomic, write_atomic_with};
 pub use container::{Header, MAGIC, Meta, fnv1a64};
 pub use error::PersistError;
 pub use lock::{LOCK_FILE, RunLock};

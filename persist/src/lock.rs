@@ -5,13 +5,16 @@
 //! crash), so a stale lock cannot block a resume. The holder removes the file when it lets
 //! go normally (on Unix; a file left by a killed process is harmless). Removing a lock file
 //! races with a process that opened it just before: so an acquirer that got the lock checks
-//! that the path still names the file it locked, and starts over if not.
+//! that the path still names the file it locked, and starts over if not. The new holder
+//! removes the temporary files that killed writers left in the directory
+//! ([`crate::remove_stale_temps`]).
 
 use std::fs::{File, OpenOptions, TryLockError};
 use std::io::{Read as _, Seek as _, SeekFrom, Write as _};
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use crate::atomic::explain;
 use crate::error::PersistError;
 
 /// File name of the lock inside a run directory.
@@ -27,9 +30,12 @@ pub struct RunLock {
 impl RunLock {
     /// Creates `dir` if needed and locks it; refuses with [`PersistError::Locked`]
     /// ("DIR is in use by another dustcal process (pid N, started T); …") while another
-    /// lock on it is held, by this process or another one.
+    /// lock on it is held, by this process or another one. A directory that cannot be
+    /// written (full, read-only, not ours) is refused with what to do
+    /// ([`crate::explain`]). Once locked, the temporary files of killed writers in `dir` are
+    /// removed.
     pub fn acquire(dir: &Path) -> Result<Self, PersistError> {
-        std::fs::create_dir_all(dir).map_err(|e| PersistError::io(dir, e))?;
+        std::fs::create_dir_all(dir).map_err(|e| PersistError::io(dir, explain(dir, e)))?;
         let path = dir.join(LOCK_FILE);
         // A retry means that a holder removed the file between our open and our lock.
         let mut locked = None;
@@ -62,7 +68,8 @@ impl RunLock {
             file.write_all(text.as_bytes())?;
             file.flush()
         })();
-        write.map_err(|e| PersistError::io(&path, e))?;
+        write.map_err(|e| PersistError::io(&path, explain(dir, e)))?;
+        crate::remove_stale_temps(dir);
         Ok(Self { file, path })
     }
 
@@ -75,7 +82,7 @@ impl RunLock {
             .create(true)
             .truncate(false)
             .open(path)
-            .map_err(|e| PersistError::io(path, e))?;
+            .map_err(|e| PersistError::io(path, explain(dir, e)))?;
         match file.try_lock() {
             Ok(()) => Ok(file),
             Err(TryLockError::WouldBlock) => {

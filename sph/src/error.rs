@@ -47,6 +47,27 @@ pub enum SphError {
         /// Step number.
         step: u64,
     },
+    /// A density left the physical range 0 < ρ ≤ ρ_max, i.e. 0 < φ ≤ 1 with φ = ρ/ρ_s for
+    /// the porous material (no denser than its solid matrix); ρ_max is unbounded for the
+    /// elastic test material ([`crate::material::Material::rho_max`]).
+    #[error(
+        "particle {particle} has density {rho:e} kg/m³ (filling factor φ = ρ/ρ_s = {phi:e}) at t = {t:e} s (step {step}), outside the physical range {}: a step compressed or expanded it further than the material allows; lower numerics.cfl (or numerics.dt_fixed), or check the material (rho_s_kg_m3, k0_Pa, sigma_cap_Pa)",
+        physical_range(.rho_max)
+    )]
+    Density {
+        /// First offending particle.
+        particle: usize,
+        /// Its density (kg/m³).
+        rho: f64,
+        /// Its filling factor ρ/ρ_s.
+        phi: f64,
+        /// Largest physical density (kg/m³).
+        rho_max: f64,
+        /// Time (s).
+        t: f64,
+        /// Step number.
+        step: u64,
+    },
     /// A fixed time step exceeds the Courant limit of the current state.
     #[error(
         "numerics.dt_fixed = {dt:e} s exceeds the Courant-number-1 limit {limit:e} s at step {step}: the run would be unstable; lower dt_fixed or remove it to use the CFL step"
@@ -112,4 +133,13 @@ pub enum SphError {
         /// Cause.
         cause: std::io::Error,
     },
+}
+
+/// The physical density range of [`SphError::Density`] in words.
+fn physical_range(rho_max: &f64) -> String {
+    if rho_max.is_finite() {
+        format!("0 < ρ ≤ {rho_max:e} kg/m³ (0 < φ ≤ 1: never denser than the solid matrix)")
+    } else {
+        "ρ > 0".into()
+    }
 }

@@ -372,6 +372,15 @@ impl Material {
             Material::Elastic { .. } => 1.0,
         }
     }
+    /// Largest physically possible density (kg/m³): the matrix density ρ_s of the porous
+    /// material, i.e. φ = ρ/ρ_s ≤ 1 (a porous aggregate is never denser than its solid);
+    /// unbounded for the elastic test material, whose ρ_s = 1 is not a matrix density.
+    pub fn rho_max(&self) -> f64 {
+        match self {
+            Material::Sirono { par, .. } => par.rho_s,
+            Material::Elastic { .. } => f64::INFINITY,
+        }
+    }
     /// Evaluate the response at density ρ with committed history `h` (nothing is mutated).
     pub fn eval(&self, rho: f64, h: &History) -> PointResponse {
         match self {

@@ -398,7 +398,20 @@ pub struct Scene {
     /// Where the file was read from (not a key).
     #[serde(skip)]
     pub path: String,
+    /// Most steps of each simulation of the run (not a key: tests and fuzzing cap a run
+    /// with it); `None`: the runners' own limit of 5·10⁶ steps.
+    #[serde(skip)]
+    pub max_steps: Option<u64>,
 }
+
+/// Most free particles a scene may build. With its neighbour lists and stage buffers an
+/// SPH particle takes about 2.5 kB in 3D (≈ 60 neighbours of 4 B, three 330-byte
+/// derivative records, the state and the pair-loop frame), so 2·10⁷ particles need ≈ 50 GB.
+pub const MAX_PARTICLES: f64 = 2.0e7;
+
+/// Largest bulk modulus a scene's material may reach at φ = 1 (Pa): above diamond's
+/// 443 GPa, the stiffest solid.
+pub const MAX_BULK_MODULUS_PA: f64 = 1.0e12;
 
 fn default_model() -> String {
     "A".into()
@@ -469,12 +482,65 @@ impl Scene {
             ));
         }
         let m = &self.material;
-        pos(self, "material.rho_s_kg_m3", m.rho_s_kg_m3)?;
+        // Solid matrices lie between ice (917 kg/m³) and osmium (22 590 kg/m³); a much
+        // lighter one gives a sound speed √(K/ρ) that collapses the step.
+        if !(m.rho_s_kg_m3 >= 100.0 && m.rho_s_kg_m3 <= 3.0e4) {
+            return Err(self.err(
+                "material.rho_s_kg_m3",
+                format!(
+                    "{} kg/m³ is not the density of a solid matrix in [100, 30000]; use 2000 (silicate) or 917 (ice)",
+                    m.rho_s_kg_m3
+                ),
+            ));
+        }
         pos(self, "material.k0_Pa", m.k0_pa)?;
         pos(self, "material.phi_ref", m.phi_ref)?;
         pos(self, "material.sigma_cap_Pa", m.sigma_cap_pa)?;
-        if m.k_floor_pa < 0.0 {
-            return Err(self.err("material.k_floor_Pa", "must be ≥ 0"));
+        if !(m.k_floor_pa >= 0.0 && m.k_floor_pa.is_finite()) {
+            return Err(self.err(
+                "material.k_floor_Pa",
+                format!(
+                    "{} must be a finite number ≥ 0 (Pa); use 2000",
+                    m.k_floor_pa
+                ),
+            ));
+        }
+        if m.phi_ref > 1.0 {
+            return Err(self.err(
+                "material.phi_ref",
+                format!(
+                    "{} is not a filling factor in (0, 1]; use 0.15 (where k0_Pa is measured)",
+                    m.phi_ref
+                ),
+            ));
+        }
+        // K(φ) = K0 (φ/φ_ref)^γ_K grows with φ (Geretshauser et al. 2010): γ_K < 0 would
+        // soften the aggregate as it compacts.
+        if !(m.gamma_k >= 0.0 && m.gamma_k.is_finite()) {
+            return Err(self.err(
+                "material.gamma_k",
+                format!("{} must be a finite exponent ≥ 0; use 4", m.gamma_k),
+            ));
+        }
+        // The stiffest the aggregate gets is K at φ = 1 (floored); no porous aggregate is
+        // stiffer than its matrix, and none is stiffer than diamond (K = 443 GPa).
+        let k_max = (m.k0_pa * (1.0 / m.phi_ref).powf(m.gamma_k)).max(m.k_floor_pa);
+        if k_max.is_nan() || k_max > MAX_BULK_MODULUS_PA {
+            return Err(self.err(
+                "material.k0_Pa",
+                format!(
+                    "the bulk modulus at φ = 1, max(K0 (1/φ_ref)^γ_K, k_floor_Pa) = {k_max:.3e} Pa, is above {MAX_BULK_MODULUS_PA:e} Pa (stiffer than diamond): lower material.k0_Pa, material.gamma_k or material.k_floor_Pa (4500 Pa, 4 and 2000 Pa are Geretshauser's)"
+                ),
+            ));
+        }
+        if !(m.k0_check_strain > 0.0 && m.k0_check_strain < 1.0) {
+            return Err(self.err(
+                "material.k0_check_strain",
+                format!(
+                    "{} is not a volumetric strain in (0, 1); use 0.02",
+                    m.k0_check_strain
+                ),
+            ));
         }
         let n = &self.numerics;
         pos(self, "numerics.dx_m", n.dx_m)?;
@@ -484,22 +550,36 @@ impl Scene {
                 format!("{} is outside [1, 2.5]; use 1.2–1.6", n.h_over_dx),
             ));
         }
-        if !(n.cfl > 0.0 && n.cfl <= 0.5) {
+        // Below 1e-3 the step only multiplies the steps (and falls below the 1e-14 s floor).
+        if !(n.cfl >= 1e-3 && n.cfl <= 0.5) {
             return Err(self.err(
                 "numerics.cfl",
-                format!("{} is outside (0, 0.5]; use 0.3", n.cfl),
+                format!("{} is outside [0.001, 0.5]; use 0.3", n.cfl),
             ));
         }
-        if n.av_alpha < 0.0 || n.av_beta < 0.0 {
-            return Err(self.err(
-                "numerics.av_alpha",
-                "AV coefficients must be ≥ 0 (use α = 1, β = 2)",
-            ));
+        for (key, v) in [
+            ("numerics.av_alpha", n.av_alpha),
+            ("numerics.av_beta", n.av_beta),
+        ] {
+            if !(0.0..=10.0).contains(&v) {
+                return Err(self.err(
+                    key,
+                    format!("{v}: AV coefficients must lie in [0, 10] (use α = 1, β = 2)"),
+                ));
+            }
         }
         if !(0.0..=1.0).contains(&n.artificial_stress) {
             return Err(self.err(
                 "numerics.artificial_stress",
                 "ε must lie in [0, 1]; 0.3 is standard",
+            ));
+        }
+        // Gray, Monaghan & Swift 2001 use n = 4; n ≤ 0 makes f^n = (W/W(Δp))^n grow
+        // towards the edge of the support, and a large n overflows f^n where r < Δp.
+        if !(1..=16).contains(&n.artificial_stress_n) {
+            return Err(self.err(
+                "numerics.artificial_stress_n",
+                format!("{} is outside [1, 16]; use 4", n.artificial_stress_n),
             ));
         }
         if !(0.0..=1.0).contains(&n.xsph) {
@@ -567,7 +647,7 @@ impl Scene {
         };
         let support = 2.0 * n.h_over_dx * n.dx_m;
         let across = |key: &str, len: f64, min: f64| -> Result<(), SphError> {
-            if len / n.dx_m < min {
+            if !(len.is_finite() && len / n.dx_m >= min) {
                 return Err(self.err(
                     key,
                     format!(
@@ -585,7 +665,7 @@ impl Scene {
                 if !(d.phi_target > d.phi0 && d.phi_target < 0.58) {
                     return Err(self.err("die.phi_target", "must lie between die.phi0 and 0.58"));
                 }
-                pos(self, "die.piston_speed_m_s", d.piston_speed_m_s)?;
+                speed(self, "die.piston_speed_m_s", d.piston_speed_m_s)?;
                 across("die.width_m", d.width_m, 4.0)?;
                 if d.width_m < 2.0 * support * self.numerics.skin_factor() {
                     return Err(self.err(
@@ -601,7 +681,7 @@ impl Scene {
             SceneKind::UnconfinedCompression => {
                 let u = self.unconfined.clone().unwrap_or_default();
                 phi_ok("unconfined.phi", u.phi)?;
-                pos(self, "unconfined.platen_speed_m_s", u.platen_speed_m_s)?;
+                speed(self, "unconfined.platen_speed_m_s", u.platen_speed_m_s)?;
                 across("unconfined.width_m", u.width_m, 6.0)?;
                 across("unconfined.height_m", u.height_m, 6.0)?;
                 if !(u.strain_end > 0.0 && u.strain_end < 0.5) {
@@ -623,7 +703,7 @@ impl Scene {
                     ));
                 }
                 phi_ok("brazilian.phi", b.phi)?;
-                pos(self, "brazilian.platen_speed_m_s", b.platen_speed_m_s)?;
+                speed(self, "brazilian.platen_speed_m_s", b.platen_speed_m_s)?;
                 across("brazilian.diameter_m", b.diameter_m, 10.0)?;
                 if !(b.displacement_end > 0.0 && b.displacement_end < 0.3) {
                     return Err(self.err(
@@ -640,14 +720,14 @@ impl Scene {
                 }
                 for (k, c) in i.cases.iter().enumerate() {
                     phi_ok(&format!("impact.cases[{k}].phi"), c.phi)?;
-                    pos(self, &format!("impact.cases[{k}].speed_m_s"), c.speed_m_s)?;
+                    speed(self, &format!("impact.cases[{k}].speed_m_s"), c.speed_m_s)?;
                 }
                 pos(self, "impact.contact_times", i.contact_times)?;
             }
             SceneKind::SimpleShear => {
                 let sh = self.shear.clone().unwrap_or_default();
                 phi_ok("shear.phi", sh.phi)?;
-                pos(self, "shear.plate_speed_m_s", sh.plate_speed_m_s)?;
+                speed(self, "shear.plate_speed_m_s", sh.plate_speed_m_s)?;
                 across("shear.width_m", sh.width_m, 4.0)?;
                 if sh.width_m < 2.0 * support * self.numerics.skin_factor() {
                     return Err(self.err(
@@ -669,7 +749,58 @@ impl Scene {
                 }
             }
         }
+        let count = self.particle_estimate();
+        if count.is_nan() || count > MAX_PARTICLES {
+            return Err(self.err(
+                "numerics.dx_m",
+                format!(
+                    "the scene would build about {count:.2e} particles, more than {MAX_PARTICLES:e}: raise numerics.dx_m or make the body smaller"
+                ),
+            ));
+        }
         Ok(())
+    }
+
+    /// Free particles the scene builds, estimated from its geometry and Δx: the lattice
+    /// cells of the body (a cylinder is π/4 of its box, a sphere π/6; the largest case of a
+    /// wall impact, which runs its cases one after the other).
+    pub fn particle_estimate(&self) -> f64 {
+        use std::f64::consts::PI;
+        let dx = self.numerics.dx_m;
+        let d = self.dim as i32;
+        let cells = |len: f64| len / dx;
+        match self.kind {
+            SceneKind::DieCompaction => {
+                let s = self.die.clone().unwrap_or_default();
+                cells(s.width_m).powi(d - 1) * cells(s.height_m)
+            }
+            SceneKind::UnconfinedCompression => {
+                let s = self.unconfined.clone().unwrap_or_default();
+                let base = if d == 2 {
+                    cells(s.width_m)
+                } else {
+                    PI / 4.0 * cells(s.width_m).powi(2)
+                };
+                base * cells(s.height_m)
+            }
+            SceneKind::BrazilianDisk => {
+                let s = self.brazilian.clone().unwrap_or_default();
+                PI / 4.0 * cells(s.diameter_m).powi(2)
+            }
+            SceneKind::WallImpact => {
+                let s = self.impact.clone().unwrap_or_default();
+                let c = cells(s.diameter_m);
+                if d == 2 {
+                    PI / 4.0 * c * c
+                } else {
+                    PI / 6.0 * c * c * c
+                }
+            }
+            SceneKind::SimpleShear => {
+                let s = self.shear.clone().unwrap_or_default();
+                cells(s.width_m).powi(d - 1) * cells(s.height_m)
+            }
+        }
     }
 
     /// The smallest and largest filling factor the scene sets up (a die compaction runs
@@ -795,6 +926,24 @@ impl NumericsSpec {
     }
 }
 
+/// Fastest wall or impact speed a scene may give (m/s): 50 times the sound speed
+/// c_L ≈ 20 m/s of an aggregate at φ = 0.35 with K0 = 4.5 kPa. The Sirono model has no
+/// shock physics, and far faster speeds overflow the AV term β μ² of the step criterion.
+pub const MAX_SPEED_M_S: f64 = 1.0e3;
+
+fn speed(s: &Scene, key: &str, v: f64) -> Result<(), SphError> {
+    pos(s, key, v)?;
+    if v > MAX_SPEED_M_S {
+        return Err(s.err(
+            key,
+            format!(
+                "{v} m/s is above {MAX_SPEED_M_S} m/s, far beyond the aggregate's sound speed (the model has no shock physics): give a speed in m/s"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn pos(s: &Scene, key: &str, v: f64) -> Result<(), SphError> {
     if !(v > 0.0 && v.is_finite()) {
         return Err(s.err(key, format!("{v} must be a positive number")));
@@ -850,6 +999,45 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("shear.width_m"), "{e}");
+    }
+
+    /// Values that passed the validation once and stopped the run at its first step (or
+    /// never let it start): each is refused naming its key.
+    #[test]
+    fn unphysical_values_are_refused_by_key() {
+        let die = |extra: &str| {
+            Scene::parse(
+                &format!("format_version = 1\nkind = \"die-compaction\"\ndim = 2\n{extra}\n"),
+                "x",
+            )
+        };
+        assert!(die("").is_ok());
+        for (extra, key) in [
+            ("[numerics]\ndx_m = 1e-320", "numerics.dx_m"),
+            ("[die]\nwidth_m = nan", "die.width_m"),
+            ("[die]\npiston_speed_m_s = 1e30", "die.piston_speed_m_s"),
+            ("[material]\ngamma_k = 4e8", "material.k0_Pa"),
+            ("[material]\nk0_Pa = 1.5e274", "material.k0_Pa"),
+            ("[material]\nphi_ref = 2e-303", "material.k0_Pa"),
+            ("[material]\nphi_ref = 1.5", "material.phi_ref"),
+            ("[material]\ngamma_k = -1.0", "material.gamma_k"),
+            ("[material]\nk_floor_Pa = nan", "material.k_floor_Pa"),
+            ("[material]\nrho_s_kg_m3 = 1e-30", "material.rho_s_kg_m3"),
+            (
+                "[material]\nk0_check_strain = nan",
+                "material.k0_check_strain",
+            ),
+            ("[numerics]\nav_alpha = nan", "numerics.av_alpha"),
+            ("[numerics]\nav_beta = 1e308", "numerics.av_beta"),
+            (
+                "[numerics]\nartificial_stress_n = 0",
+                "numerics.artificial_stress_n",
+            ),
+            ("[numerics]\ncfl = 2.5e-23", "numerics.cfl"),
+        ] {
+            let e = die(extra).unwrap_err().to_string();
+            assert!(e.contains(&format!("{key}:")), "{extra}: {e}");
+        }
     }
 
     fn output(keys: &str) -> Result<Scene, SphError> {

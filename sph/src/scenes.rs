@@ -89,6 +89,12 @@ fn final_state<const D: usize>(sim: &Sim<D>) -> Series {
 /// Largest number of steps of one run (guards against a stalled run).
 const MAX_STEPS: u64 = 5_000_000;
 
+/// Most steps of one simulation of `sc`: [`MAX_STEPS`], or the scene's `max_steps` cap
+/// (tests and fuzzing) when lower.
+fn step_limit(sc: &Scene) -> u64 {
+    sc.max_steps.map_or(MAX_STEPS, |n| n.min(MAX_STEPS))
+}
+
 /// Deterministic uniform in [−1, 1) from (seed, i, k) (SplitMix64).
 fn jitter_unit(seed: u64, i: usize, k: usize) -> f64 {
     let mut z =
@@ -395,7 +401,7 @@ fn unconfined<const D: usize>(
         nacc += 1;
         let hcur = sim.walls[1].pos - sim.walls[0].pos;
         let strain = 1.0 - hcur / u.height_m;
-        let done = strain >= u.strain_end || sim.steps >= MAX_STEPS;
+        let done = strain >= u.strain_end || sim.steps >= step_limit(sc);
         if sim.steps.is_multiple_of(sc.output.series_every) || done {
             let f = f_acc / nacc as f64;
             (f_acc, nacc) = (0.0, 0);
@@ -606,7 +612,7 @@ fn die<const D: usize>(
         if !loading && (residual_phi.is_some() || phi < d.phi0) {
             break;
         }
-        if sim.steps >= MAX_STEPS {
+        if sim.steps >= step_limit(sc) {
             break;
         }
     }
@@ -695,7 +701,7 @@ fn brazilian<const D: usize>(
         f_acc += 0.5 * (info.wall_force[1] - info.wall_force[0]);
         nacc += 1;
         let disp = 2.0 * r - (sim.walls[1].pos - sim.walls[0].pos);
-        let done = disp >= b.displacement_end * b.diameter_m || sim.steps >= MAX_STEPS;
+        let done = disp >= b.displacement_end * b.diameter_m || sim.steps >= step_limit(sc);
         if sim.steps.is_multiple_of(sc.output.series_every) || done {
             let f = f_acc / nacc as f64;
             (f_acc, nacc) = (0.0, 0);
@@ -935,10 +941,12 @@ fn impact<const D: usize>(
                 stop_reason = "time limit (contact times)";
                 break;
             }
-            if sim.t > 10.0 * (support / case.speed_m_s + spec.contact_times * t_c)
-                || sim.steps >= MAX_STEPS
-            {
+            if sim.t > 10.0 * (support / case.speed_m_s + spec.contact_times * t_c) {
                 stop_reason = "time limit";
+                break;
+            }
+            if sim.steps >= step_limit(sc) {
+                stop_reason = "step limit";
                 break;
             }
         }
@@ -975,6 +983,10 @@ fn impact<const D: usize>(
         put("hertz_time_estimate_s", json!(t_c));
         put(&format!("kinetic_in_{eu}"), json!(ke_in));
         put(&format!("kinetic_out_{eu}"), json!(e.kinetic));
+        // Σ m u: the work of the stress (elastic energy, plastic and compaction work,
+        // artificial stress) and the AV heat together; with a resting mirror wall,
+        // kinetic_in = kinetic_out + internal up to the integration and ghost errors.
+        put(&format!("internal_{eu}"), json!(e.internal));
         put(&format!("av_heat_{eu}"), json!(e.av_heat));
         put(
             &format!("plastic_deviatoric_{eu}"),
@@ -1079,7 +1091,7 @@ fn shear<const D: usize>(
         ft_acc += info.wall_force_vec[1][0];
         nacc += 1;
         let gamma = gdot * sim.t;
-        let done = gamma >= sh.strain_end || sim.steps >= MAX_STEPS;
+        let done = gamma >= sh.strain_end || sim.steps >= step_limit(sc);
         if sim.steps.is_multiple_of(sc.output.series_every) || done {
             let tau_wall = f_acc / nacc as f64 / area;
             let ft = ft_acc / nacc as f64;

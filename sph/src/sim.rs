@@ -265,10 +265,17 @@ pub struct Sim<const D: usize> {
     evaluator: EvalFn<D>,
 }
 
-fn select<const D: usize>(k: KernelKind, fx: &Effects) -> (StepFn<D>, EvalFn<D>) {
+/// The step and evaluation functions with the kernel correction (`corr`), artificial stress
+/// (`art`) and XSPH (`xs`) compiled in or out of the right-hand side.
+fn select<const D: usize>(
+    k: KernelKind,
+    corr: bool,
+    art: bool,
+    xs: bool,
+) -> (StepFn<D>, EvalFn<D>) {
     macro_rules! pick {
         ($k:ty) => {
-            match (fx.correction, fx.artificial_stress > 0.0, fx.xsph > 0.0) {
+            match (corr, art, xs) {
                 (false, false, false) => (
                     step_impl::<D, $k, false, false, false>,
                     eval_impl::<D, $k, false, false, false>,
@@ -361,7 +368,13 @@ impl<const D: usize> Sim<D> {
         assert!(D == 2 || D == 3, "D must be 2 or 3");
         assert!(walls.len() <= MAX_WALLS);
         assert!(p.n_free <= p.len(), "n_free exceeds the particle count");
-        let (stepper, evaluator) = select::<D>(num.kernel, &fx);
+        // An effect of strength 0 is compiled out (see `compile_in`).
+        let (stepper, evaluator) = select::<D>(
+            num.kernel,
+            fx.correction,
+            fx.artificial_stress > 0.0,
+            fx.xsph > 0.0,
+        );
         let mut sim = Self {
             p,
             walls,
@@ -383,6 +396,20 @@ impl<const D: usize> Sim<D> {
         };
         sim.refresh_outputs();
         sim
+    }
+
+    /// Compile artificial stress (`artificial_stress`) and XSPH (`xsph`) into the
+    /// right-hand side even where their strength ε is 0; `false` leaves the choice to the
+    /// strength as [`Sim::new`] makes it (ε = 0 compiles the term out). At ε = 0 the term
+    /// adds nothing: the off-versus-zero tests (`sph/tests/hard_cases.rs`) check that a run
+    /// with the term compiled in at ε = 0 has the same bits as one with it compiled out.
+    pub fn compile_in(&mut self, artificial_stress: bool, xsph: bool) {
+        (self.stepper, self.evaluator) = select::<D>(
+            self.num.kernel,
+            self.fx.correction,
+            artificial_stress || self.fx.artificial_stress > 0.0,
+            xsph || self.fx.xsph > 0.0,
+        );
     }
 
     /// Advance one step.
@@ -630,6 +657,53 @@ fn extrapolate_fixed_stress<const D: usize, K: Kernel, const AS: bool>(sim: &mut
     }
 }
 
+/// The watchdog over the free particles, one pass. A finite density outside the physical
+/// range 0 < ρ ≤ ρ_max ([`Material::rho_max`]: 0 < φ ≤ 1 with φ = ρ/ρ_s for the porous
+/// material, which is never denser than its solid matrix) stops the run with
+/// [`SphError::Density`](crate::error::SphError::Density) at once; otherwise the first
+/// particle with a non-finite density or for which `finite` fails stops it with
+/// [`SphError::NonFinite`](crate::error::SphError::NonFinite). The density is the more
+/// specific cause, so the scan goes on past a non-finite particle (whose neighbours a bad
+/// density turns non-finite) to look for one; that costs nothing on a healthy step.
+fn watchdog<const D: usize>(
+    sim: &Sim<D>,
+    finite: impl Fn(usize) -> bool,
+) -> Result<(), crate::error::SphError> {
+    let rho_max = sim.material.rho_max();
+    let mut non_finite = None;
+    for a in 0..sim.p.n_free {
+        let rho = sim.p.rho[a];
+        // NaN and ±∞ are non-finite states, reported below.
+        if rho.is_finite() && !(rho > 0.0 && rho <= rho_max) {
+            return Err(density_error(sim, a, sim.t));
+        }
+        if non_finite.is_none() && !(rho.is_finite() && finite(a)) {
+            non_finite = Some(a);
+        }
+    }
+    match non_finite {
+        Some(a) => Err(crate::error::SphError::NonFinite {
+            particle: a,
+            t: sim.t,
+            step: sim.steps,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// The density error of free particle `a` at time `t` (s), in step `sim.steps`.
+fn density_error<const D: usize>(sim: &Sim<D>, a: usize, t: f64) -> crate::error::SphError {
+    let rho = sim.p.rho[a];
+    crate::error::SphError::Density {
+        particle: a,
+        rho,
+        phi: rho / sim.material.rho_s(),
+        rho_max: sim.material.rho_max(),
+        t,
+        step: sim.steps,
+    }
+}
+
 /// Saved start-of-step state of the free particles.
 struct Saved {
     x: Vec<Vector3<f64>>,
@@ -673,20 +747,16 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
     sim.d2.resize(nf, Deriv::default());
     rhs::<D, K, CORR, AS, XS>(&sim.frame, &sim.nl, &par, &mut sim.d1);
     // Watchdog: a non-finite state or derivative stops the run before NaN spreads
-    // (f64::min below would silently ignore a NaN signal speed).
-    if let Some(a) = (0..nf).find(|&a| {
+    // (f64::min below would silently ignore a NaN signal speed), and so does an
+    // unphysical density of the state the step starts from (set through the API or
+    // restored from a checkpoint).
+    watchdog(sim, |a| {
         let d = &sim.d1[a];
-        !(d.acc.iter().all(|v| v.is_finite())
+        d.acc.iter().all(|v| v.is_finite())
             && d.drho.is_finite()
             && sim.p.x[a].iter().all(|v| v.is_finite())
-            && sim.p.v[a].iter().all(|v| v.is_finite()))
-    }) {
-        return Err(crate::error::SphError::NonFinite {
-            particle: a,
-            t: sim.t,
-            step: sim.steps,
-        });
-    }
+            && sim.p.v[a].iter().all(|v| v.is_finite())
+    })?;
 
     // Time step: CFL on c_L with AV (continuum.md §1.9) and the force criterion.
     if !(sim.num.cfl > 0.0 && sim.num.cfl <= 1.0) {
@@ -741,7 +811,12 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
     let xs_eps = sim.fx.xsph;
     let form = sim.num.return_form;
 
-    // Stage update y = y_n + τ d, with the von Mises return; returns nothing (midpoint stage).
+    let rho_max = sim.material.rho_max();
+    // Stage update y = y_n + τ d, with the von Mises return. The midpoint stage (`fin`
+    // false) returns the first free particle whose stage density is finite but outside
+    // (0, ρ_max] (see `watchdog`): its material response would be NaN (c = √(K/ρ) at ρ < 0)
+    // and hide the cause behind a non-finite state. The full step returns None; the
+    // watchdog after it checks the committed state.
     let update = |p: &mut Particles, mat: &Material, d: &[Deriv], tau: f64, fin: bool| {
         let Particles {
             x,
@@ -759,7 +834,7 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
             yield_y,
             ..
         } = p;
-        x[..nf]
+        let bad = x[..nf]
             .par_iter_mut()
             .zip(v[..nf].par_iter_mut())
             .zip(rho[..nf].par_iter_mut())
@@ -774,7 +849,7 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
             .zip(pr[..nf].par_iter_mut())
             .zip(yield_y[..nf].par_iter_mut())
             .enumerate()
-            .for_each(
+            .filter_map(
                 |(
                     i,
                     (
@@ -816,18 +891,24 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
                         *yy = r.yield_y;
                     }
                     *s = sn;
+                    (!fin && rho.is_finite() && !(*rho > 0.0 && *rho <= rho_max)).then_some(i)
                 },
-            );
+            )
+            .min();
         // Boundary particles move with their prescribed velocity.
         let _ = n;
+        bad
     };
 
     // Midpoint stage.
     let half = 0.5 * dt;
     {
         let d1 = std::mem::take(&mut sim.d1);
-        update(&mut sim.p, &sim.material, &d1, half, false);
+        let bad = update(&mut sim.p, &sim.material, &d1, half, false);
         sim.d1 = d1;
+        if let Some(a) = bad {
+            return Err(density_error(sim, a, sim.t + half));
+        }
     }
     for i in nf..n {
         let v = sim.p.v[i];
@@ -883,17 +964,9 @@ fn step_impl<const D: usize, K: Kernel, const CORR: bool, const AS: bool, const 
     sim.last.clone_from(&sim.d2);
     sim.t += dt;
     sim.steps += 1;
-    if let Some(a) = (0..nf).find(|&a| {
-        !(sim.p.x[a].iter().all(|v| v.is_finite())
-            && sim.p.v[a].iter().all(|v| v.is_finite())
-            && sim.p.rho[a].is_finite())
-    }) {
-        return Err(crate::error::SphError::NonFinite {
-            particle: a,
-            t: sim.t,
-            step: sim.steps,
-        });
-    }
+    watchdog(sim, |a| {
+        sim.p.x[a].iter().all(|v| v.is_finite()) && sim.p.v[a].iter().all(|v| v.is_finite())
+    })?;
     Ok(StepInfo {
         dt,
         wall_force,

@@ -1,6 +1,8 @@
 //! Hard cases of the porous SPH solver (continuum.md §4): Σ at φ → φ₁ and
 //! φ → φ₂, tension with and without artificial stress, Courant numbers pushed to
-//! instability, and the compaction freeze. Each asserts an invariant. Heavy variants are
+//! instability, the compaction freeze, the density watchdog (0 < φ ≤ 1), the physics of
+//! the wall-impact scene, and effects switched off against effects at zero strength.
+//! Each asserts an invariant. Heavy variants are
 //! `#[ignore]`d and named `hard_…`:
 //!
 //! ```text
@@ -665,4 +667,396 @@ fn tensile_instability_pairs_particles_without_artificial_stress_only() {
         without < 0.2,
         "no pairing without artificial stress: {without:.3} Δx"
     );
+}
+
+// ---------------------------------------------------------------------------------------
+// Density watchdog: 0 < φ = ρ/ρ_s ≤ 1.
+
+/// A 2D block of `n` × `n` particles on a lattice of spacing `dx` at density `rho`.
+fn block(mat: &Material, n: usize, dx: f64, rho: f64) -> Particles {
+    let side = n as f64 * dx;
+    let pos = lattice(2, [0.0; 3], [side, side, 0.0], dx, |_| true);
+    particles(&pos, rho, dx, 1.3 * dx, mat.fresh(rho))
+}
+
+/// A density at or below zero, or a porous material denser than its matrix (φ > 1), stops
+/// the run with [`SphError::Density`] naming the particle, its density and φ and the fix;
+/// the cases are a state set through the API and a huge expansion, which the CFL step does
+/// not see (no approaching pair, so no AV signal) and which would drive the midpoint
+/// density negative and its sound speed √(K/ρ) NaN.
+#[test]
+fn density_watchdog_stops_a_density_at_or_below_zero_or_above_the_matrix() {
+    let dx = 0.05;
+    let elastic = Material::Elastic {
+        rho0: 1.0,
+        k: 1.0,
+        mu: 0.5,
+        yield_y: f64::INFINITY,
+    };
+    let new = |mat: &Material, p: Particles| {
+        Sim::<2>::new(
+            p,
+            vec![],
+            mat.clone(),
+            Periodic::default(),
+            Numerics::default(),
+            Effects::default(),
+        )
+    };
+    // A density set to 0 and one set to −1 through the API: stopped at step 0, before
+    // anything is integrated.
+    for (k, bad) in [(17, 0.0), (40, -1.0)] {
+        let mut p = block(&elastic, 8, dx, 1.0);
+        p.rho[k] = bad;
+        let mut sim = new(&elastic, p);
+        match sim.step() {
+            Err(e @ SphError::Density { .. }) => {
+                let SphError::Density {
+                    particle,
+                    rho,
+                    step,
+                    ..
+                } = e
+                else {
+                    unreachable!()
+                };
+                assert_eq!((particle, rho, step), (k, bad, 0), "{e}");
+                let msg = e.to_string();
+                assert!(
+                    msg.contains(&format!("particle {k} "))
+                        && msg.contains("φ = ρ/ρ_s")
+                        && msg.contains("numerics.cfl"),
+                    "{msg}"
+                );
+                assert_eq!(sim.steps, 0);
+            }
+            other => panic!("ρ = {bad}: {other:?}"),
+        }
+    }
+    // A porous particle denser than its matrix (φ = 1.01): stopped.
+    let mat = sirono(ShearModel::A, KMode::Continuous);
+    let mut p = block(&mat, 8, 1e-4, 0.35 * RHO_S);
+    p.rho[9] = 1.01 * RHO_S;
+    let mut sim = new(&mat, p);
+    match sim.step() {
+        Err(SphError::Density {
+            particle,
+            phi,
+            rho_max,
+            ..
+        }) => {
+            assert_eq!(particle, 9);
+            assert!((phi - 1.01).abs() < 1e-12 && rho_max == RHO_S, "φ = {phi}");
+        }
+        other => panic!("φ = 1.01: {other:?}"),
+    }
+    // A huge expansion v = ε̇ (x − x_c), ε̇ = 300 /s: the CFL step of the resting-stress
+    // block is 6.9e-3 s, over which the continuity equation takes ρ to ρ(1 − 2 ε̇ dt/2) < 0
+    // at the midpoint of the interior particles (a corner, with a quarter of the
+    // neighbours, stays positive).
+    let mut p = block(&elastic, 8, dx, 1.0);
+    let c = Vector3::new(4.0 * dx, 4.0 * dx, 0.0);
+    for i in 0..p.len() {
+        p.v[i] = 300.0 * (p.x[i] - c);
+    }
+    let mut sim = new(&elastic, p);
+    match sim.step() {
+        Err(e @ SphError::Density { .. }) => {
+            let SphError::Density {
+                particle, rho, t, ..
+            } = e
+            else {
+                unreachable!()
+            };
+            report!("expansion: {e}");
+            // The first offending particle: every one before it kept a positive density.
+            assert!(rho <= 0.0 && sim.p.rho[particle] == rho, "{e}");
+            assert!(
+                particle > 0 && (0..particle).all(|i| sim.p.rho[i] > 0.0),
+                "{e}"
+            );
+            assert!(t > 0.0 && sim.steps == 0, "{e}");
+        }
+        other => panic!("expansion: {other:?}"),
+    }
+    // Normal runs never trip it: the colliding elastic disks at cfl 0.3 and the stretched
+    // Sirono block (its density falls with the tension) run through.
+    let o = push_courant(Numerics::default(), 3.0, 3000);
+    assert!(matches!(o, CourantOutcome::Bounded { .. }), "{o:?}");
+    let r = stretch(0.0, 0.15);
+    report!("stretch through the watchdog: {r:?}");
+}
+
+// ---------------------------------------------------------------------------------------
+// Wall impact (S3): the physics of the shipped scene.
+
+/// `sph/scenes/wall-impact.toml` (3D, model A, artificial stress 0.3, both cases: φ = 0.35
+/// and 0.15 at 1 m/s) at Δx = `dx` instead of its 0.2 mm.
+fn coarse_wall_impact(dx: f64) -> Scene {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/wall-impact.toml");
+    let mut sc = Scene::read(&path).unwrap();
+    sc.numerics.dx_m = dx;
+    sc.validate().unwrap();
+    sc
+}
+
+/// The wall impact of `sph/scenes/wall-impact.toml` at Δx = 0.25 mm (280 particles per
+/// case, ≈ 10 s of CPU for both): the energy ledger closes, the porous aggregate (φ = 0.15)
+/// bounces with a small restitution after a contact of the order of the Hertz time and a
+/// compacted layer at the wall, and the denser one (φ = 0.35) sticks to the mirror wall
+/// (which carries tension) without compacting. Bounds are the measured values with the
+/// margins named; at the shipped Δx = 0.2 mm the φ = 0.35 aggregate bounces with
+/// e = 0.11 (docs/sph.md), so its sticking here is a resolution effect.
+#[test]
+fn wall_impact_keeps_its_energy_ledger_and_bounces_like_measured() {
+    let res = run(&coarse_wall_impact(2.5e-4), None).unwrap();
+    let s = &res.summary;
+    report!("wall impact: {s:?}");
+    let get = |key: &str, phi: f64| {
+        let k = format!("{key}_phi_{phi}_v_1");
+        s.get(&k)
+            .and_then(|v| v.as_f64())
+            .unwrap_or_else(|| panic!("summary key {k}: {:?}", s.get(&k)))
+    };
+    for phi in [0.35, 0.15] {
+        let ke_in = get("kinetic_in_J", phi);
+        let ke_out = get("kinetic_out_J", phi);
+        let (av, dev, comp) = (
+            get("av_heat_J", phi),
+            get("plastic_deviatoric_J", phi),
+            get("compaction_J", phi),
+        );
+        // ½ M v² of the lattice mass at 1 m/s.
+        assert!(ke_in > 0.0 && ke_out >= 0.0 && av > 0.0 && dev > 0.0 && comp >= 0.0);
+        // Energy conservation with a resting wall: KE_in = KE_out + Σ m u (the stress work
+        // and the AV heat). Measured |Δ|/KE_in 1.6e-6 (φ = 0.35) and 6.9e-6 (φ = 0.15):
+        // bound 3e-5.
+        let exact = (ke_out + get("internal_J", phi) - ke_in) / ke_in;
+        assert!(exact.abs() < 3e-5, "φ = {phi}: ledger off by {exact:e}");
+        // The booked channels (AV heat, deviatoric plastic and compaction work) account for
+        // the lost kinetic energy; they overshoot it slightly, as the compaction work
+        // p dρ/ρ² on the Σ branch also books the elastic part of that compression.
+        // Measured (KE_out + channels − KE_in)/KE_in = +0.65 % (φ = 0.35), +2.3 %
+        // (φ = 0.15): bound ±4 %.
+        let channels = (ke_out + av + dev + comp - ke_in) / ke_in;
+        assert!(
+            channels.abs() < 0.04,
+            "φ = {phi}: channels off by {channels}"
+        );
+        // Compaction raises φ, and never towards φ₂ = 0.58 at 1 m/s. Measured max φ
+        // 0.3525 and 0.1830: bounds φ0 + 0.01 and φ0 + 0.05.
+        let max_phi = get("max_phi", phi);
+        let rise = if phi == 0.35 { 0.01 } else { 0.05 };
+        assert!(
+            max_phi > phi && max_phi < phi + rise && max_phi < laws::PHI_2,
+            "φ = {phi}: max φ {max_phi}"
+        );
+    }
+    // φ = 0.15 bounces: e measured 0.0905 (bound ±0.01), contact time 2.88 ms against the
+    // Hertz estimate 1.51 ms (ratio 1.91, bound 1.6–2.2: the plastic contact lasts longer
+    // than the elastic one), a compacted layer 0.149 mm deep (bound 0.12–0.18 mm; 0.153 mm
+    // at Δx = 0.2 mm, docs/sph.md).
+    assert_eq!(s["bounced_phi_0.15_v_1"], true);
+    let e = get("restitution", 0.15);
+    assert!(e > 0.0 && e < 1.0 && (e - 0.0905).abs() < 0.01, "e = {e}");
+    let ratio = get("contact_time_s", 0.15) / get("hertz_time_estimate_s", 0.15);
+    assert!((1.6..2.2).contains(&ratio), "contact / Hertz time {ratio}");
+    let depth = get("compaction_depth_m", 0.15);
+    assert!(
+        (1.2e-4..1.8e-4).contains(&depth),
+        "compaction depth {depth}"
+    );
+    assert!(get("compaction_J", 0.15) > 0.0);
+    // φ = 0.35 sticks: no rebound until the time limit of 5 Hertz times, no particle 5 %
+    // above φ0 (no compaction depth), no compaction work (Σ(0.35) ≈ 20 kPa is not reached).
+    assert_eq!(s["bounced_phi_0.35_v_1"], false);
+    assert_eq!(s["stop_reason_phi_0.35_v_1"], "time limit (contact times)");
+    assert_eq!(get("restitution", 0.35), 0.0);
+    assert_eq!(get("compaction_depth_m", 0.35), 0.0);
+    assert_eq!(get("compaction_J", 0.35), 0.0);
+    // The softer aggregate flattens more: measured 0.317 (φ = 0.15) against 0.175.
+    let (f15, f35) = (get("flattening", 0.15), get("flattening", 0.35));
+    assert!(f15 > 1.5 * f35 && f35 > 0.1, "flattening {f15} vs {f35}");
+}
+
+// ---------------------------------------------------------------------------------------
+// Effects off versus on at zero strength.
+//
+// The effect switches of a scene's `[numerics]` and what each one's "zero strength" is:
+// - `artificial_stress` ε (Monaghan 2000; Gray, Monaghan & Swift 2001) and `xsph` ε
+//   (Monaghan 1989): a strength whose 0 compiles the term out of the right-hand side
+//   (`Sim::new`); `Sim::compile_in` compiles it in at ε = 0, and the run must have the same
+//   bits. Only artificial stress allocates state (the tensors R of the pair-loop frame,
+//   `Frame::rst`), which must stay empty when it is off.
+// - `av_alpha`, `av_beta` (Monaghan 1992 AV): always compiled in, no off switch; α = β = 0
+//   is its off, and then the AV heat u_AV must stay exactly 0.
+// - plasticity: the von Mises return acts where √(3J₂) > Y; the elastic test material is
+//   off with Y = ∞, and a yield stress no state reaches (Y = 10³⁰ Pa) must give the same
+//   bits with zero plastic work and strain. The porous material always yields (Y from
+//   the strength laws): it has no off switch.
+// - `correction` (kernel correction matrix, Randles & Libersky 1996), `variable_h`, and the
+//   clamps' `fixed_stress_extrapolation` (API only): booleans with no strength parameter,
+//   so there is no zero-strength run to compare. Sirono compaction is the Σ branch of the
+//   porous material's pressure, not a switch.
+
+/// Every number of the state of a run, as bits (−0 and +0 differ, so do NaN payloads).
+fn state_bits(sim: &Sim<2>) -> Vec<u64> {
+    let p = &sim.p;
+    let mut b = vec![sim.t.to_bits(), sim.steps, sim.wall_work.to_bits()];
+    for i in 0..p.len() {
+        let h = p.hist[i];
+        let scalars = [
+            p.m[i],
+            p.rho[i],
+            p.h[i],
+            p.u[i],
+            p.u_av[i],
+            p.w_dev[i],
+            p.w_comp[i],
+            p.eps_p[i],
+            p.p[i],
+            p.yield_y[i],
+            h.rho0p,
+            h.rho_cp,
+            h.rho_cm,
+            h.k,
+        ];
+        let vectors = p.x[i].iter().chain(p.v[i].iter()).chain(p.s[i].iter());
+        b.extend(scalars.iter().chain(vectors).map(|x| x.to_bits()));
+    }
+    b
+}
+
+/// A 2D block of 10 × 10 particles (Δx = 0.1 mm, φ = 0.35 porous model A, or the elastic
+/// material with yield stress `yield_y` scaled to kPa) between a resting bottom mirror wall
+/// and a top mirror wall pulled up at 0.5 m/s, which the block follows (mirror walls carry
+/// tension): the block stretches, its top corners go into tension, and it yields.
+fn pulled_block(porous: bool, yield_y: f64, fx: Effects, num: Numerics) -> Sim<2> {
+    let dx = 1e-4;
+    let n = 10;
+    let mat = if porous {
+        sirono(ShearModel::A, KMode::Continuous)
+    } else {
+        Material::Elastic {
+            rho0: 700.0,
+            k: 1e5,
+            mu: 5e4,
+            yield_y,
+        }
+    };
+    let mut p = block(&mat, n, dx, 700.0);
+    // A fixed jitter of ±1 % Δx breaks the lattice symmetry.
+    for (i, x) in p.x.iter_mut().enumerate() {
+        let r = |k: f64| ((i as f64 * 12.9898 + k * 78.233).sin() * 43_758.545_3).fract();
+        x[0] += 0.01 * dx * r(1.0);
+        x[1] += 0.01 * dx * r(2.0);
+    }
+    let walls = vec![
+        dustcal_sph::sim::Wall::mirror(1, 0.0, 1.0, 0.0),
+        dustcal_sph::sim::Wall::mirror(1, n as f64 * dx, -1.0, 0.5),
+    ];
+    let fx = Effects {
+        as_n: 4,
+        as_dp: dx,
+        ..fx
+    };
+    Sim::<2>::new(p, walls, mat, Periodic::default(), num, fx)
+}
+
+const FLAG_STEPS: u64 = 300;
+
+fn run_bits(mut sim: Sim<2>) -> (Vec<u64>, Sim<2>) {
+    for _ in 0..FLAG_STEPS {
+        sim.step().unwrap_or_else(|e| panic!("{e}"));
+    }
+    (state_bits(&sim), sim)
+}
+
+#[test]
+fn artificial_stress_and_xsph_off_equal_compiled_in_at_zero_strength_bit_for_bit() {
+    let num = Numerics::default();
+    let off = || pulled_block(true, 0.0, Effects::default(), num);
+    let (base, sim) = run_bits(off());
+    // Off holds no artificial-stress tensors.
+    assert!(sim.frame().rst.is_empty(), "R allocated with ε off");
+    for (art, xs) in [(true, false), (false, true), (true, true)] {
+        let mut s = off();
+        s.compile_in(art, xs);
+        let (bits, s) = run_bits(s);
+        let differ = bits.iter().zip(&base).filter(|(a, b)| a != b).count();
+        assert_eq!(
+            differ,
+            0,
+            "artificial stress {art}, XSPH {xs} compiled in at ε = 0: {differ} of {} numbers differ",
+            base.len()
+        );
+        // Compiled in, R is there for every particle and ghost (and is zero).
+        let f = s.frame();
+        assert_eq!(
+            f.rst.len() == f.pos.len(),
+            art,
+            "R of {} of {}",
+            f.rst.len(),
+            f.pos.len()
+        );
+        assert!(f.rst.iter().all(|r| r.iter().all(|&x| x == 0.0)));
+    }
+    // The block exercises both terms: at ε > 0 they change the run.
+    for fx in [
+        Effects {
+            artificial_stress: 0.3,
+            ..Effects::default()
+        },
+        Effects {
+            xsph: 0.5,
+            ..Effects::default()
+        },
+    ] {
+        let (bits, _) = run_bits(pulled_block(true, 0.0, fx, num));
+        let differ = bits.iter().zip(&base).filter(|(a, b)| a != b).count();
+        report!("{fx:?}: {differ} of {} numbers differ", base.len());
+        assert!(
+            differ > base.len() / 2,
+            "{fx:?}: only {differ} numbers differ"
+        );
+    }
+}
+
+#[test]
+fn plasticity_and_av_at_zero_strength_add_nothing() {
+    let num = Numerics::default();
+    // Y = ∞ (off) versus Y = 1e30 Pa (on, never reached): same bits, no plastic work.
+    let (off, _) = run_bits(pulled_block(false, f64::INFINITY, Effects::default(), num));
+    let (on, sim) = run_bits(pulled_block(false, 1e30, Effects::default(), num));
+    let differ = on.iter().zip(&off).filter(|(a, b)| a != b).count();
+    // The only difference allowed is the yield stress itself (1e30 against ∞).
+    let yields = sim.p.len();
+    assert_eq!(
+        differ, yields,
+        "{differ} numbers differ, {yields} yield stresses"
+    );
+    assert!(sim.p.w_dev.iter().chain(&sim.p.eps_p).all(|&x| x == 0.0));
+    // The block does reach a yield stress of 1 % of K: then it yields.
+    let (_, sim) = run_bits(pulled_block(false, 1e3, Effects::default(), num));
+    let yielded = sim.p.eps_p.iter().filter(|&&e| e > 0.0).count();
+    report!("Y = 1 kPa: {yielded} of {} particles yielded", sim.p.len());
+    assert!(yielded > 0, "the elastic block never yields at Y = 1 kPa");
+    // AV: α = β = 0 is its off; then no AV heat at all, while α = 1, β = 2 heats.
+    let zero = Numerics {
+        av_alpha: 0.0,
+        av_beta: 0.0,
+        ..num
+    };
+    let (_, sim) = run_bits(pulled_block(true, 0.0, Effects::default(), zero));
+    assert!(
+        sim.p.u_av.iter().all(|&u| u.to_bits() == 0),
+        "AV heat at α = β = 0"
+    );
+    let (_, sim) = run_bits(pulled_block(true, 0.0, Effects::default(), num));
+    let heated = sim.p.u_av.iter().filter(|&&u| u != 0.0).count();
+    report!(
+        "α = 1, β = 2: {heated} of {} particles AV-heated",
+        sim.p.len()
+    );
+    assert!(heated > 0);
 }

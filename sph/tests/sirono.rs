@@ -496,8 +496,10 @@ fn t11_homogeneous_compaction_gradient_and_state_machine_path() {
 #[test]
 fn shrinking_periodic_box_stops_with_a_named_error() {
     // A deforming box that collapses below two search radii must stop with PeriodTooShort,
-    // not produce ambiguous minimum images.
-    let mut sim = compaction_box(false, 2000.0, 0.35);
+    // not produce ambiguous minimum images. The 1.2 mm box reaches two search radii
+    // (2 · 2.2 h = 0.572 mm) at L0/L = 2.1, i.e. φ = 2.1² φ0: from φ0 = 0.2 that is
+    // φ = 0.88, still physical.
+    let mut sim = compaction_box(false, 2000.0, 0.2);
     let err = loop {
         match sim.step() {
             Ok(_) => assert!(sim.t < 1.0, "no error"),
@@ -513,6 +515,21 @@ fn shrinking_periodic_box_stops_with_a_named_error() {
         msg.contains("periodic axis") && msg.contains("widen"),
         "{msg}"
     );
+    // From φ0 = 0.35 the collapse passes φ = 1 first (at L0/L = 1.69): the density
+    // watchdog stops it there.
+    let mut sim = compaction_box(false, 2000.0, 0.35);
+    let err = loop {
+        match sim.step() {
+            Ok(_) => assert!(sim.t < 1.0, "no error"),
+            Err(e) => break e,
+        }
+    };
+    match err {
+        dustcal_sph::SphError::Density { phi, .. } => {
+            assert!(phi > 1.0 && phi < 1.01, "{err}")
+        }
+        e => panic!("φ0 = 0.35: {e}"),
+    }
 }
 
 #[test]

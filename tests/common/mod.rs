@@ -289,6 +289,18 @@ pub fn bam_simulation(
     dustcal::engine::Simulation::new(m, fx, dt, &sample).unwrap()
 }
 
+/// Puts a glued plate one radius below the lowest grain of `sim` (facing +y), as the
+/// plates of the tensile and shear tests: pairs within 8 r of it have κ > 1.
+#[allow(dead_code)]
+pub fn glue_plate_below(sim: &mut dustcal::engine::Simulation) {
+    let low = sim.pos.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
+    let r = sim.material.radius;
+    let at = nalgebra::Vector3::new(0.0, low - r, 0.0);
+    let mut plate = dustcal::walls::Wall::new("bottom", at, nalgebra::Vector3::y()).unwrap();
+    plate.glue = true;
+    sim.set_walls(vec![plate]).unwrap();
+}
+
 /// Fixed, irregular velocities from the grain index, up to `speed` / 2 per component
 /// [cm/s]: enough to make a cake's contacts roll, slide and twist past their limits,
 /// break and form.
@@ -301,4 +313,184 @@ pub fn index_kick(grains: usize, speed: f64) -> Vec<nalgebra::Vector3<f64>> {
             nalgebra::Vector3::new(s, t, s * t) * speed
         })
         .collect()
+}
+
+// ---------------------------------------------------------------------------------------
+// Whole sweeps through the binary, killed and resumed (tests/soak.rs, tests/faults.rs).
+// ---------------------------------------------------------------------------------------
+
+/// A spawned process, killed with SIGKILL and reaped if the test ends (or fails) while it
+/// runs, so that no run outlives its test or holds a test's mount busy.
+#[allow(dead_code)]
+pub struct KillOnDrop(pub Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+/// `dustcal sweep <file> --out <out> --quiet <extra…>`: stdout dropped, stderr into `log`
+/// (a file: a killed process leaves what it wrote, and nothing blocks on a full pipe).
+#[allow(dead_code)]
+pub fn sweep_logged(file: &Path, out: &Path, log: &Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dustcal"));
+    c.arg("sweep")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .arg("--quiet")
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(log).expect("a log file in the temporary directory"));
+    c
+}
+
+/// Runs `cmd` to the end and asserts that `what` succeeded (`log`, its stderr, shown if not).
+#[allow(dead_code)]
+pub fn succeeds_logged(mut cmd: Command, log: &Path, what: &str) {
+    let status = cmd.status().expect("the binary starts");
+    assert!(
+        status.success(),
+        "{what} succeeds: {status:?}: {}",
+        std::fs::read_to_string(log).unwrap_or_default()
+    );
+}
+
+/// Every file under `dir` (recursively), by its path relative to `dir`.
+#[allow(dead_code)]
+pub fn files(dir: &Path) -> std::collections::BTreeMap<PathBuf, PathBuf> {
+    fn walk(root: &Path, d: &Path, out: &mut std::collections::BTreeMap<PathBuf, PathBuf>) {
+        for e in std::fs::read_dir(d).expect("a readable directory") {
+            let p = e.expect("a directory entry").path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                out.insert(p.strip_prefix(root).unwrap().to_path_buf(), p);
+            }
+        }
+    }
+    let mut out = std::collections::BTreeMap::new();
+    if dir.exists() {
+        walk(dir, dir, &mut out);
+    }
+    out
+}
+
+/// The temporary files of the atomic writer (`.NAME.tmp-PID-N`) under `dir`.
+#[allow(dead_code)]
+pub fn temp_files(dir: &Path) -> Vec<PathBuf> {
+    files(dir)
+        .into_keys()
+        .filter(|k| {
+            let name = k.file_name().unwrap().to_string_lossy();
+            name.starts_with('.') && name.contains(".tmp-")
+        })
+        .collect()
+}
+
+/// The finished sweep in `b` has the files of the finished sweep in `a` with the same
+/// bytes, no file more or less (no checkpoint, no temporary file left); each `summary.json`
+/// has the same values except the keys in `excluded` (wall-clock time, the machine).
+/// `sweep.json` (the log of the last invocation: its wall time, the runs it skipped) and the
+/// run-directory locks (left by killed processes; harmless, taken over by the next one) are
+/// not compared; `b`'s log says that all `runs` finished, none failed or was interrupted.
+#[allow(dead_code)]
+pub fn assert_same_sweep(a: &Path, b: &Path, excluded: &[&str], runs: usize, what: &str) {
+    let keep = |m: std::collections::BTreeMap<PathBuf, PathBuf>| {
+        m.into_iter()
+            .filter(|(k, _)| {
+                k.file_name().unwrap() != dustcal_persist::LOCK_FILE && k != Path::new("sweep.json")
+            })
+            .collect::<std::collections::BTreeMap<_, _>>()
+    };
+    let (fa, fb) = (keep(files(a)), keep(files(b)));
+    assert_eq!(
+        fa.keys().collect::<Vec<_>>(),
+        fb.keys().collect::<Vec<_>>(),
+        "{what}: not the files of the uninterrupted sweep (a checkpoint or a temporary file left?)"
+    );
+    for (k, pa) in &fa {
+        if k.file_name().unwrap() == "summary.json" {
+            let (sa, sb) = (
+                read_summary(pa.parent().unwrap()),
+                read_summary(fb[k].parent().unwrap()),
+            );
+            assert_same_summary(&sa, &sb, excluded, &format!("{what}: {}", k.display()));
+        } else {
+            assert!(
+                std::fs::read(pa).unwrap() == std::fs::read(&fb[k]).unwrap(),
+                "{what}: {} differs from the uninterrupted sweep's",
+                k.display()
+            );
+        }
+    }
+    let log: Value = serde_json::from_slice(&std::fs::read(b.join("sweep.json")).unwrap())
+        .expect("sweep.json parses");
+    assert_eq!(log["runs_total"], runs, "{what}: {log}");
+    assert_eq!(log["runs_failed"], serde_json::json!([]), "{what}: {log}");
+    assert_eq!(
+        log["runs_interrupted"],
+        serde_json::json!([]),
+        "{what}: {log}"
+    );
+}
+
+/// The number of `resuming … from step N` lines in a run's or sweep's stderr `log`.
+#[allow(dead_code)]
+pub fn resumes_in(log: &Path) -> usize {
+    std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| l.starts_with("resuming ") && l.contains(" from step "))
+        .count()
+}
+
+// ---------------------------------------------------------------------------------------
+// Sweep files.
+// ---------------------------------------------------------------------------------------
+
+/// The text of a small tensile sweep on lattice cakes: `[sweep]` with `name`, `seeds` and
+/// `threads`, a lattice of edges `size_um` pushed by 0.002 r and pulled by `pull_um`
+/// (no ramp, no side walls), one method `lattice` with a point per φ in `phis`. Callers
+/// append their `[[variants]]` and `[profiles.*]` tables.
+#[allow(dead_code)]
+pub fn lattice_tensile_sweep(
+    name: &str,
+    seeds: &[u64],
+    threads: usize,
+    size_um: [f64; 3],
+    pull_um: f64,
+    phis: &[f64],
+) -> String {
+    let points: String = phis
+        .iter()
+        .map(|phi| format!("[[methods.points]]\nphi = {phi:?}\n"))
+        .collect();
+    format!(
+        r#"[sweep]
+name = "{name}"
+seeds = {seeds:?}
+threads = {threads}
+
+[base.sample]
+method = "lattice"
+size_um = {size_um:?}
+
+[base.experiment]
+kind = "tensile"
+pull_distance_um = {pull_um:?}
+pull_ramp_um = 0.0
+window_steps = 20
+side_walls = false
+push = {{ distance_radii = 0.002, speed_cm_s = 1.0 }}
+
+[[methods]]
+name = "lattice"
+phi_path = "sample.target_phi"
+{points}"#
+    )
 }
