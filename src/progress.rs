@@ -62,6 +62,36 @@ struct State {
     after_s: Option<f64>,
     /// Seconds this stage was expected to take before any unit finished.
     prior_s: Option<f64>,
+    /// Start times of the units in flight (slots of ended units are `None`).
+    running: Vec<Option<Instant>>,
+    /// The most units seen in flight at once (the workers).
+    workers: usize,
+    /// Seconds each unit begun and ended in this process took.
+    unit_s: Vec<f64>,
+}
+
+/// A unit of work in flight, from [`Progress::begin`] to [`Progress::end`].
+#[derive(Debug)]
+pub struct Unit(usize);
+
+/// Seconds left for `left` units when a unit takes `mean_s` on average, the units in
+/// flight have run for `running_s`, and `workers` run side by side: the running units'
+/// remainders plus the queued units' mean, shared by the workers, and never less than the
+/// longest remainder of a running unit (the last unit cannot finish sooner). `None` when
+/// every running unit has already run longer than the mean and nothing is queued: then
+/// the pace says nothing about when they end.
+pub fn eta_from_units(mean_s: f64, running_s: &[f64], left: u64, workers: usize) -> Option<f64> {
+    if left == 0 {
+        return Some(0.0);
+    }
+    let queued = left.saturating_sub(running_s.len() as u64) as f64;
+    let rest: Vec<f64> = running_s.iter().map(|e| (mean_s - e).max(0.0)).collect();
+    let longest = rest.iter().copied().fold(0.0, f64::max);
+    if queued == 0.0 && longest == 0.0 {
+        return None;
+    }
+    let w = workers.max(running_s.len()).max(1) as f64;
+    Some(((rest.iter().sum::<f64>() + queued * mean_s) / w).max(longest))
 }
 
 /// Progress of one stage of work, shared by the threads doing it.
@@ -103,6 +133,9 @@ impl Progress {
                 last_line: now,
                 after_s: None,
                 prior_s: None,
+                running: Vec::new(),
+                workers: 0,
+                unit_s: Vec::new(),
             }),
         }
     }
@@ -121,12 +154,24 @@ impl Progress {
         self.state.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    /// Seconds left in this stage: its own pace once a unit finished in this process, else
-    /// the prior.
+    /// Seconds left in this stage: from the mean duration of the units begun and ended in
+    /// this process and the time the running ones have already run ([`eta_from_units`]);
+    /// for units counted with [`Progress::inc`] alone, the stage's pace; else the prior.
     fn stage_eta(s: &State) -> Option<f64> {
         let new = s.done.saturating_sub(s.done_at_start);
         let left = s.total.saturating_sub(s.done) as f64;
-        if new > 0 {
+        if left == 0.0 {
+            Some(0.0)
+        } else if !s.unit_s.is_empty() {
+            let mean = s.unit_s.iter().sum::<f64>() / s.unit_s.len() as f64;
+            let running: Vec<f64> = s
+                .running
+                .iter()
+                .flatten()
+                .map(|t| t.elapsed().as_secs_f64())
+                .collect();
+            eta_from_units(mean, &running, left as u64, s.workers)
+        } else if new > 0 {
             Some(s.started.elapsed().as_secs_f64() / new as f64 * left)
         } else {
             s.prior_s
@@ -171,6 +216,37 @@ impl Progress {
                 if what.is_empty() { "" } else { " · " }
             );
         }
+    }
+
+    /// A unit starts: its duration, once [`Progress::end`] is called, paces the ETA.
+    pub fn begin(&self) -> Unit {
+        let mut s = self.lock();
+        let slot = match s.running.iter().position(Option::is_none) {
+            Some(i) => {
+                s.running[i] = Some(Instant::now());
+                i
+            }
+            None => {
+                s.running.push(Some(Instant::now()));
+                s.running.len() - 1
+            }
+        };
+        let n = s.running.iter().flatten().count();
+        s.workers = s.workers.max(n);
+        Unit(slot)
+    }
+
+    /// The unit `u` ended and counts as processed (`what` names it); a `finished` one's
+    /// duration paces the ETA (an interrupted or failed one says nothing about the pace).
+    pub fn end(&self, u: Unit, finished: bool, what: &str) {
+        {
+            let mut s = self.lock();
+            let started = s.running.get_mut(u.0).and_then(Option::take);
+            if let (true, Some(t)) = (finished, started) {
+                s.unit_s.push(t.elapsed().as_secs_f64());
+            }
+        }
+        self.inc(what);
     }
 
     /// One unit finished (`what` names it).
@@ -274,6 +350,38 @@ mod tests {
         let eta = Progress::stage_eta(&s).unwrap();
         // One unit in (almost) no time: three more take (almost) no time.
         assert!(eta < 1.0, "{eta}");
+    }
+
+    #[test]
+    fn the_eta_of_the_last_running_unit_is_what_it_has_left() {
+        // Units of 600 s on two workers; one left, running for 500 s: 100 s, not the pace
+        // of the whole stage.
+        assert_eq!(eta_from_units(600.0, &[500.0], 1, 2), Some(100.0));
+        // Two running (100 s and 500 s in), four queued: (500 + 100 + 4·600)/2 = 1500 s.
+        assert_eq!(eta_from_units(600.0, &[100.0, 500.0], 6, 2), Some(1500.0));
+        // A long remainder bounds the estimate from below.
+        assert_eq!(eta_from_units(600.0, &[0.0], 1, 8), Some(600.0));
+        // Running past the mean with nothing queued: unknown, not zero.
+        assert_eq!(eta_from_units(600.0, &[700.0], 1, 2), None);
+        assert_eq!(eta_from_units(600.0, &[], 0, 2), Some(0.0));
+        // Queued units only: shared by the workers.
+        assert_eq!(eta_from_units(60.0, &[], 4, 2), Some(120.0));
+    }
+
+    #[test]
+    fn begun_and_ended_units_pace_the_eta() {
+        let p = Progress::new("t", 3, 0, Mode::Hidden);
+        let a = p.begin();
+        let b = p.begin();
+        p.end(a, true, "a");
+        p.end(b, false, "b stopped");
+        let s = p.lock();
+        assert_eq!(s.done, 2);
+        assert_eq!(s.workers, 2);
+        assert_eq!(s.unit_s.len(), 1);
+        assert!(s.running.iter().all(Option::is_none));
+        // One left, none running, units of (almost) no time.
+        assert!(Progress::stage_eta(&s).unwrap() < 1.0);
     }
 
     #[test]

@@ -679,6 +679,7 @@ pub fn run_sweeps(
         }
         let now = in_flight.fetch_add(1, Ordering::SeqCst) + 1;
         in_flight_max.fetch_max(now, Ordering::SeqCst);
+        let unit = pb.begin();
         let dir = jobs[k].out.join(&r.dir);
         // Each run single-threaded: the engine's sums do not depend on the thread count.
         let result = crate::parallel::pool_of(1, "sweep.threads")
@@ -726,10 +727,10 @@ pub fn run_sweeps(
             .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
             .map(|v| num(&v, "wall_seconds"));
         let name = format!("{}/{}", jobs[k].label, r.dir.display());
-        pb.inc(&match wall {
-            Some(w) => format!("{name} done in {}", short_duration(w)),
-            None => format!("{name} stopped"),
-        });
+        match wall {
+            Some(w) => pb.end(unit, true, &format!("{name} done in {}", short_duration(w))),
+            None => pb.end(unit, false, &format!("{name} stopped")),
+        }
     };
     // Each run on a plain thread with a one-thread pool of its own. (A rayon worker that
     // waits for a nested pool steals further runs meanwhile: with `threads = 1` three runs

@@ -128,6 +128,37 @@ fn a_calibration_stopped_mid_run_resumes_to_the_tables_of_one_that_ran_through()
         st["note"]
     );
 
+    // The overall ETA of a finished calibration counts no finished stage and no finished
+    // run, however long the profile expects its sweeps to take (10 h each here).
+    let slow = part.join("slow-profile.toml");
+    let text = read(Path::new(PROFILE)).replace(
+        "calibrate/shear.toml\"\n",
+        "calibrate/shear.toml\"\nexpected_minutes = 600\n",
+    );
+    assert!(text.contains("expected_minutes = 600"));
+    std::fs::write(&slow, text).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dustcal"))
+        .args(["calibrate", "--profile"])
+        .arg(&slow)
+        .arg("--out")
+        .arg(&part)
+        .output()
+        .expect("runs the binary");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let etas: Vec<&str> = err
+        .lines()
+        .filter_map(|l| l.split("overall ETA ").nth(1))
+        .map(|e| e.split(" · ").next().unwrap_or(e))
+        .collect();
+    assert!(!etas.is_empty(), "no overall ETA printed: {err}");
+    for e in etas {
+        assert!(
+            e.ends_with('s') && !e.contains('h'),
+            "overall ETA {e}: {err}"
+        );
+    }
+
     // Another profile into the same directory is refused.
     let mut other = opts(&part, Policy::default());
     other.profile = "ci".into();

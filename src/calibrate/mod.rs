@@ -249,18 +249,36 @@ pub fn calibrate(opts: &CalibrateOptions) -> anyhow::Result<Finish> {
 
     let mode = Mode::auto(opts.quiet);
     let n_stages = plan.len();
-    // Seconds of the stages after stage `i`, for the overall ETA.
+    // The share of a sweep stage's runs not finished in `out` (a finished run is skipped,
+    // so only these cost time).
+    let left_share = |set: SweepSet| -> f64 {
+        let (mut all, mut done) = (0usize, 0usize);
+        for (n, f) in sweeps.iter().filter(|(n, _)| SweepSet::of(&prof, n) == set) {
+            let Ok(runs) = f.runs() else { continue };
+            let dir = out.join("sweeps").join(n);
+            all += runs.len();
+            done += runs
+                .iter()
+                .filter(|r| crate::sweep::run_is_done(&dir.join(&r.dir), &r.scene))
+                .count();
+        }
+        if all == 0 {
+            0.0
+        } else {
+            (all - done) as f64 / all as f64
+        }
+    };
+    // Seconds of the stages after stage `i`, for the overall ETA: a finished stage costs
+    // nothing, a sweep stage its expected time times the share of its runs still to do.
     let after = |i: usize, man: &Manifest| -> f64 {
         plan[i + 1..]
             .iter()
             .map(|s| {
-                let rec = man.stage(&s.name);
-                if rec.is_some_and(|r| r.status == "done")
-                    && SweepSet::from_stage(&s.name).is_none()
-                {
-                    0.0
-                } else {
-                    s.expected_s.unwrap_or(0.0)
+                let expected = s.expected_s.unwrap_or(0.0);
+                match SweepSet::from_stage(&s.name) {
+                    Some(set) => expected * left_share(set),
+                    None if man.stage(&s.name).is_some_and(|r| r.status == "done") => 0.0,
+                    None => expected,
                 }
             })
             .sum()
