@@ -2,6 +2,9 @@
 //! the same scene share one run; the Verlet skin changes no bit of a result (the skin only
 //! decides when the candidate list is rebuilt, contacts are made and broken exactly every
 //! step); a deviation within the scatter is reported as not resolved; the report is written.
+//! On an SPH base (`tests/data/study/sph.toml`): the jitter seeds are independent samples,
+//! the plateau of simple shear under model C is the von Mises traction S_MD(0.35), and a
+//! rung whose runs the solver stopped as unstable is reported as failed, never as safe.
 
 use std::path::{Path, PathBuf};
 
@@ -10,11 +13,24 @@ use dustcal::study::StudyFile;
 use dustcal::study::accuracy::{Finish, StudyOptions, run};
 
 const STUDY: &str = "tests/data/study/study.toml";
+const SPH_STUDY: &str = "tests/data/study/sph.toml";
 
 fn tmp(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("dustcal-study-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
+}
+
+/// The error of the study file `path` edited by `edit` (it must be refused).
+fn refusal(path: &str, tag: &str, edit: &dyn Fn(&str) -> String) -> String {
+    let text = std::fs::read_to_string(path).unwrap();
+    let p = std::env::temp_dir().join(format!("dustcal-{tag}-{}.toml", std::process::id()));
+    std::fs::write(&p, edit(&text)).unwrap();
+    let e = StudyFile::find(p.to_str().unwrap())
+        .unwrap_err()
+        .to_string();
+    let _ = std::fs::remove_file(&p);
+    e
 }
 
 fn rows(p: &Path) -> Vec<csv::StringRecord> {
@@ -28,7 +44,9 @@ fn rows(p: &Path) -> Vec<csv::StringRecord> {
 #[test]
 fn the_plan_shares_runs_of_equal_scenes() {
     let f = StudyFile::find(STUDY).expect("the test study parses");
-    let (cells, runs) = f.plan().expect("plans");
+    let plan = f.plan().expect("plans");
+    let (cells, runs) = (&plan.cells, &plan.runs);
+    assert!(plan.sph_runs.is_empty());
     // dt: 2 rungs × 2 bases × (2 seeds + 1 perturbed) = 12 cells; skin 3 × 1 × 3 = 9;
     // glue 2 × 1 × 3 = 6.
     assert_eq!(cells.len(), 27);
@@ -73,25 +91,35 @@ fn a_study_reduces_its_ladders_and_the_skin_changes_no_bit() {
     };
     let r = run(&opts).expect("the study runs");
     assert!(matches!(r, Finish::Done { .. }), "{r:?}");
-    let acc = rows(&out.join("accuracy.csv"));
-    let get = |knob: &str, rung: &str| {
-        acc.iter()
-            .find(|r| &r[0] == knob && &r[3] == rung)
-            .unwrap_or_else(|| panic!("no row {knob} {rung}"))
-            .clone()
+    let p = out.join("accuracy.csv");
+    let h = csv::Reader::from_path(&p)
+        .unwrap()
+        .headers()
+        .unwrap()
+        .clone();
+    let acc = rows(&p);
+    let get = |knob: &str, rung: &str, name: &str| {
+        let i = (0..acc.len())
+            .find(|&i| &acc[i][0] == knob && &acc[i][3] == rung)
+            .unwrap_or_else(|| panic!("no row {knob} {rung}"));
+        col(&acc, &h, name, i)
     };
     // Skin: the same bits at every rung, so the deviation is exactly zero.
     for rung in ["0.05", "0.3"] {
-        let r = get("skin", rung);
-        assert_eq!(&r[15], "0.000000", "skin {rung}: deviation {}", &r[15]);
-        assert_eq!(&r[8], &get("skin", "0.1")[8], "skin {rung}: mean differs");
+        let d = get("skin", rung, "deviation_rel");
+        assert_eq!(d, "0.000000", "skin {rung}: deviation {d}");
+        assert_eq!(
+            get("skin", rung, "mean"),
+            get("skin", "0.1", "mean"),
+            "skin {rung}: mean differs"
+        );
     }
     // Every non-reference rung has a verdict: a signed percentage or "not resolved (…)".
-    for r in &acc {
-        let v = &r[18];
-        if &r[4] == "true" {
+    for i in 0..acc.len() {
+        let v = col(&acc, &h, "verdict", i);
+        if col(&acc, &h, "is_reference", i) == "true" {
             assert_eq!(v, "reference");
-        } else if &r[17] == "true" {
+        } else if col(&acc, &h, "resolved", i) == "true" {
             assert!(v.starts_with('+') || v.starts_with('-'), "{v}");
         } else {
             assert!(v.starts_with("not resolved"), "{v}");
@@ -99,6 +127,23 @@ fn a_study_reduces_its_ladders_and_the_skin_changes_no_bit() {
     }
     // The seed-count curve and the report with its figures.
     assert!(!rows(&out.join("seeds.csv")).is_empty());
+    // The pooled scatter: one row per base, from more degrees of freedom than one rung has
+    // (two seeds per rung: one each), and the standard error of 4 seeds is half that of 1.
+    let p = out.join("scatter.csv");
+    let hs = csv::Reader::from_path(&p)
+        .unwrap()
+        .headers()
+        .unwrap()
+        .clone();
+    let sc = rows(&p);
+    assert_eq!(sc.len(), 2, "one row per base");
+    for i in 0..sc.len() {
+        let dof: f64 = col(&sc, &hs, "degrees_of_freedom", i).parse().unwrap();
+        assert!(dof > 1.0, "dof {dof}");
+        let s1: f64 = col(&sc, &hs, "sem_rel_1_seed", i).parse().unwrap();
+        let s4: f64 = col(&sc, &hs, "sem_rel_4_seeds", i).parse().unwrap();
+        assert!(s1 > 0.0 && (s4 / s1 - 0.5).abs() < 1e-5, "{s1} {s4}");
+    }
     let rep = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
     assert!(
         rep.contains("figures/accuracy-cost.png") && rep.contains("## Recommendation"),
@@ -119,16 +164,7 @@ fn a_study_reduces_its_ladders_and_the_skin_changes_no_bit() {
 
 #[test]
 fn bad_studies_are_refused_with_the_field_named() {
-    let text = std::fs::read_to_string(STUDY).unwrap();
-    let bad = |edit: &dyn Fn(&str) -> String| {
-        let p = std::env::temp_dir().join(format!("dustcal-bad-study-{}.toml", std::process::id()));
-        std::fs::write(&p, edit(&text)).unwrap();
-        let e = StudyFile::find(p.to_str().unwrap())
-            .unwrap_err()
-            .to_string();
-        let _ = std::fs::remove_file(&p);
-        e
-    };
+    let bad = |edit: &dyn Fn(&str) -> String| refusal(STUDY, "bad-study", edit);
     let e = bad(&|t| t.replace("reference = 0.025", "reference = 0.03"));
     assert!(e.contains("knobs[0] (dt).reference"), "{e}");
     let e = bad(&|t| {
@@ -152,4 +188,115 @@ fn bad_studies_are_refused_with_the_field_named() {
         )
     });
     assert!(e.contains("glue-kappa") && e.contains("kapa_max"), "{e}");
+}
+
+fn col(rows: &[csv::StringRecord], header: &csv::StringRecord, name: &str, i: usize) -> String {
+    let j = header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name}"));
+    rows[i][j].to_string()
+}
+
+#[test]
+fn an_sph_base_measures_its_ladders_and_reports_failed_rungs() {
+    let f = StudyFile::find(SPH_STUDY).expect("the SPH test study parses");
+    let plan = f.plan().expect("plans");
+    // kernel: 2 rungs × (2 seeds + 1 perturbed) = 6 cells and 6 runs, none of them grain runs.
+    assert_eq!(plan.cells.len(), 6);
+    assert_eq!(plan.sph_runs.len(), 6);
+    assert!(plan.runs.is_empty());
+
+    let out = tmp("sph");
+    let opts = StudyOptions {
+        study: SPH_STUDY.into(),
+        out: out.clone(),
+        threads: Some(2),
+        quiet: true,
+        checkpoint: Policy::default(),
+        command: "dustcal study accuracy (test)".into(),
+    };
+    assert!(matches!(run(&opts).expect("runs"), Finish::Done { .. }));
+    let p = out.join("accuracy.csv");
+    let h = csv::Reader::from_path(&p)
+        .unwrap()
+        .headers()
+        .unwrap()
+        .clone();
+    let acc = rows(&p);
+    let find = |knob: &str, rung: &str| {
+        (0..acc.len())
+            .find(|&i| &acc[i][0] == knob && &acc[i][3] == rung)
+            .unwrap_or_else(|| panic!("no row {knob} {rung}"))
+    };
+    let r = find("sph-kernel", "cubic-spline");
+    assert_eq!(col(&acc, &h, "unit", r), "Pa");
+    // Model C at φ = 0.35: von Mises plateau k = Y/√3 = S_MD(0.35) = 1.344 kPa (the
+    // published S law); eight particles across still give it within 10 %.
+    let mean: f64 = col(&acc, &h, "mean", r).parse().unwrap();
+    assert!((mean / 1344.0 - 1.0).abs() < 0.10, "plateau {mean} Pa");
+    // The jitter seeds are different samples: the two seeds do not give the same bits.
+    let ss: f64 = col(&acc, &h, "seed_scatter_rel", r).parse().unwrap();
+    assert!(ss > 0.0, "seed scatter {ss}");
+
+    // A rung whose runs the solver stopped: every Wendland run replaced by what an unstable
+    // run leaves. The rerun runs nothing and reports the rung as failed.
+    let cells = &plan.cells;
+    for c in cells
+        .iter()
+        .filter(|c| c.knob == "sph-kernel" && c.rung == "wendland-c2")
+    {
+        let d = out.join("runs").join(&c.dir);
+        std::fs::remove_file(d.join("summary.json")).unwrap();
+        std::fs::write(
+            d.join("failed.json"),
+            r#"{"error": "time step 1e-12 s below the floor at t = 1e-3 s (step 9): the run is unstable"}"#,
+        )
+        .unwrap();
+    }
+    run(&opts).expect("reruns");
+    let acc = rows(&p);
+    let r = (0..acc.len())
+        .find(|&i| &acc[i][0] == "sph-kernel" && &acc[i][3] == "wendland-c2")
+        .unwrap();
+    let v = col(&acc, &h, "verdict", r);
+    assert!(v.starts_with("failed in 3 of 3 runs: time step"), "{v}");
+    assert_eq!(col(&acc, &h, "resolved", r), "false");
+    assert_eq!(col(&acc, &h, "failed_runs", r), "3");
+    let cells_csv = std::fs::read_to_string(out.join("cells.csv")).unwrap();
+    assert!(cells_csv.contains("the run is unstable"), "{cells_csv}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn bad_sph_bases_are_refused_with_the_field_named() {
+    let bad = |edit: &dyn Fn(&str) -> String| refusal(SPH_STUDY, "bad-sph-study", edit);
+    // Without a lattice jitter every seed is the same run.
+    let e = bad(&|t| t.replace(", \"numerics.jitter\" = 0.01", ""));
+    assert!(
+        e.contains("bases.shear.set") && e.contains("numerics.jitter"),
+        "{e}"
+    );
+    // Both kinds of base at once.
+    let e = bad(&|t| {
+        t.replace(
+            "[bases.shear]\n",
+            "[bases.shear]\nsweep = \"sweeps/shear.toml\"\n",
+        )
+    });
+    assert!(
+        e.contains("bases.shear") && e.contains("either sweep"),
+        "{e}"
+    );
+    // A grain field on an SPH base.
+    let e = bad(&|t| t.replace("[bases.shear]\n", "[bases.shear]\npoint = 0.35\n"));
+    assert!(e.contains("bases.shear.point"), "{e}");
+    // A misspelt scene key of a rung.
+    let e = bad(&|t| {
+        t.replace(
+            "keys = [\"numerics.kernel\"]",
+            "keys = [\"numerics.kernal\"]",
+        )
+    });
+    assert!(e.contains("sph-kernel") && e.contains("kernal"), "{e}");
 }

@@ -52,13 +52,19 @@ fn fit_at(dir: &Path, name: &str, phi: f64) -> f64 {
     }
 }
 
-/// The committed calibration reports beside `reports_dir/<study>`, placed against the most
-/// expensive one present.
+/// The committed calibration reports beside `reports_dir/<study>` that reached their fits
+/// (a calibration under way has none to compare), placed against the most expensive one.
 pub fn placements(reports_dir: &Path) -> Vec<Placement> {
     let present: Vec<&str> = PROFILES
         .iter()
         .copied()
-        .filter(|p| reports_dir.join(p).join("calibrate.json").exists())
+        .filter(|p| {
+            let d = reports_dir.join(p);
+            d.join("calibrate.json").exists()
+                && ["T", "S", "Sigma"]
+                    .iter()
+                    .any(|f| d.join("fits").join(format!("{f}.json")).exists())
+        })
         .collect();
     let Some(&refp) = present.last() else {
         return Vec::new();
@@ -153,8 +159,8 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
                 gk.f64s("deviation_sigma")?,
                 gk.strs("resolved")?,
                 gk.strs("is_reference")?,
-                gk.f64s("mean_Pa")?,
-                gk.f64s("sem_Pa")?,
+                gk.f64s("mean")?,
+                gk.f64s("sem")?,
             );
             let _ = sig;
             let (mut xr, mut yr, mut er, mut xu, mut yu) = (vec![], vec![], vec![], vec![], vec![]);
@@ -163,7 +169,9 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
                 .map(|i| mean[i])
                 .unwrap_or(f64::NAN);
             for i in 0..cpu.len() {
-                if isref[i] == "true" {
+                // The reference, and rungs without a value (their runs failed: the table
+                // says so), are not points of the map.
+                if isref[i] == "true" || !cpu[i].is_finite() || !mean[i].is_finite() {
                     continue;
                 }
                 let scatter = 100.0 * sem[i] / ref_mean.abs();
@@ -183,25 +191,29 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
                     }
                 }
             }
-            let m = MARKERS[k % 4];
-            if !xr.is_empty() {
+            // Resolved points never wear the cross of an unresolved one.
+            let m = MARKERS[k % 3];
+            let resolved_any = !xr.is_empty();
+            if resolved_any {
                 p.push(
-                    Series::new(format!("{knob} ({kind})"), Style::Points, xr, yr)
+                    Series::new(knob.clone(), Style::Points, xr, yr)
                         .with_err(er)
                         .with_color(k)
                         .with_marker(m),
                 );
             }
             if !xu.is_empty() {
+                // One legend entry per knob: the crosses of a knob with resolved points
+                // share its entry.
+                let name = if resolved_any {
+                    String::new()
+                } else {
+                    format!("{knob} (× not resolved)")
+                };
                 p.push(
-                    Series::new(
-                        format!("{knob}: not resolved (at its scatter)"),
-                        Style::Points,
-                        xu,
-                        yu,
-                    )
-                    .with_color(k)
-                    .with_marker(Marker::Cross),
+                    Series::new(name, Style::Points, xu, yu)
+                        .with_color(k)
+                        .with_marker(Marker::Cross),
                 );
             }
         }
@@ -214,14 +226,23 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
     }
     let fig = Figure {
         name: "accuracy-cost".into(),
-        title: "What accuracy costs: deviation from the finest rung against CPU time".into(),
+        title: "What accuracy costs: deviation from the reference rung against CPU time (filled markers: resolved, with the combined standard error; ×: not resolved, drawn at its scatter)".into(),
         footer: footer.clone(),
         columns: 2.min(panels.len().max(1)),
         panels,
     };
     fig.render(&figdir)?;
 
-    // The seed-count curve.
+    // The seed-count curve: the measured standard error at a reference rung, and the one
+    // predicted from the seed scatter pooled over every rung of the base (scatter.csv).
+    let pooled: Vec<(String, f64)> = match Csv::read(&dir.join("scatter.csv")) {
+        Ok(c) => c
+            .strs("base")?
+            .into_iter()
+            .zip(c.f64s("pooled_seed_scatter_rel")?)
+            .collect(),
+        Err(_) => Vec::new(),
+    };
     let mut p = Panel::new(
         "",
         Axis::log("seeds (independent samples)"),
@@ -245,7 +266,19 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
             .with_color(k)
             .with_marker(MARKERS[k % 4]),
         );
-        if let Some((n0, s0)) = first {
+        let pooled_s = pooled.iter().find(|(b, _)| b == &base).map(|(_, s)| *s);
+        if let Some(sp) = pooled_s {
+            p.push(
+                Series::curve(
+                    format!("{base}: pooled over all rungs, {:.1} %/√n", 100.0 * sp),
+                    Style::Dashed,
+                    (1.0, 8.0),
+                    true,
+                    move |x| 100.0 * sp / x.sqrt(),
+                )
+                .with_color(k),
+            );
+        } else if let Some((n0, s0)) = first {
             let nmax = n.iter().copied().fold(1.0, f64::max).max(8.0);
             p.push(
                 Series::curve(
@@ -313,7 +346,7 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
     );
     let _ = writeln!(
         s,
-        "| | |\n|---|---|\n| command | `{}` |\n| study file | `{}` (copied to `study.toml`) |\n| revision | `{}` |\n| runs | {} (seeds {}, Δt perturbation {}) |\n| time | wall {:.1} min, CPU {:.1} min |\n",
+        "| | |\n|---|---|\n| command | `{}` |\n| study file | `{}` (copied to `study.toml`) |\n| revision | `{}` |\n| runs | {} (seeds {}, Δt perturbation {}) |\n| time | the runs: {:.1} CPU-min (each on one thread); the invocations that finished: wall {:.1} min, CPU {:.1} min |\n",
         study.get("command").and_then(Value::as_str).unwrap_or(""),
         study
             .get("study_file")
@@ -326,6 +359,7 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
             .map(|v| v.to_string())
             .unwrap_or_default(),
         num(&study, "perturbation"),
+        num(&study, "runs_cpu_s") / 60.0,
         num(&study, "wall_s") / 60.0,
         num(&study, "cpu_s") / 60.0
     );
@@ -368,6 +402,41 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
     s.push('\n');
     s.push_str(&recommendation(&acc)?);
     s.push_str("\n## Seeds\n\n![seed count](figures/seed-count.png)\n\n[SVG](figures/seed-count.svg) · [numbers (CSV)](figures/seed-count.csv)\n\n");
+    if let Ok(c) = Csv::read(&dir.join("scatter.csv")) {
+        s.push_str(
+            "The scatter of one run, pooled over every distinct rung of a base (each rung's seeds \
+             are independent samples of its mean; `scatter.csv`), and the standard error of a mean of \
+             n seeds it implies:\n\n| base | observable | rungs | dof | one run | 2 seeds | 4 seeds | 6 seeds | seeds for ±5 % |\n|---|---|---|---|---|---|---|---|---|\n",
+        );
+        let (b, o, r, d, s1, s2, s4, s6, n5) = (
+            c.strs("base")?,
+            c.strs("observable")?,
+            c.strs("rungs")?,
+            c.strs("degrees_of_freedom")?,
+            c.f64s("sem_rel_1_seed")?,
+            c.f64s("sem_rel_2_seeds")?,
+            c.f64s("sem_rel_4_seeds")?,
+            c.f64s("sem_rel_6_seeds")?,
+            c.strs("seeds_for_5pct")?,
+        );
+        for i in 0..b.len() {
+            let pct = |v: f64| crate::markdown::percent(v, 1);
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                b[i],
+                o[i],
+                r[i],
+                d[i],
+                pct(s1[i]),
+                pct(s2[i]),
+                pct(s4[i]),
+                pct(s6[i]),
+                n5[i]
+            );
+        }
+        s.push('\n');
+    }
     if placed > 0 {
         s.push_str(&format!(
             "## The profiles\n\nEach calibration profile committed under `reports/`, placed by the CPU time of its \
@@ -390,36 +459,65 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
         }
         s.push('\n');
     }
-    s.push_str("## Files\n\n- `accuracy.csv`: one row per knob, rung and base.\n- `cells.csv`: one row per measured run (shared runs appear once per rung they stand for).\n- `seeds.csv`: the seed-count curve.\n- `runs/<base>/<scene hash>/`: the runs (`summary.json`, `scene.toml`).\n");
+    s.push_str("## Files\n\n- `accuracy.csv`: one row per knob, rung and base.\n- `cells.csv`: one row per measured run (shared runs appear once per rung they stand for).\n- `seeds.csv`: the seed-count curve.\n- `scatter.csv`: the seed scatter of one run pooled over the rungs of each base.\n- `runs/<base>/<scene hash>/`: the runs (`summary.json`, `scene.toml`).\n");
     crate::write_atomic(&dir.join("REPORT.md"), s.as_bytes())
 }
 
-/// Which knob to turn first: per numerics knob, the cheapest rung whose deviation on every
-/// base is not resolved, with what it saves.
+/// Which knob to turn first: per numerics knob, the cheapest rung reached from the reference
+/// through rungs whose deviation is not resolved on any base, with what it saves.
 pub fn recommendation(acc: &Csv) -> Result<String, ReportError> {
     let mut out = String::from("## Recommendation\n\n");
     let mut lines = Vec::new();
+    let mut keep = Vec::new();
     for (knob, g) in acc.group_by("knob")? {
         if g.strs("kind")?.first().map(String::as_str) != Some("numerics") {
             continue;
         }
-        let (rung, cost, res) = (g.strs("rung")?, g.f64s("cost_factor")?, g.strs("resolved")?);
-        // The rungs in file order; a rung is safe when no base resolves a deviation there.
-        let mut safe: Vec<(String, f64)> = Vec::new();
-        let mut seen: Vec<String> = Vec::new();
+        let (rung, cost, res, failed, isref, verdict, base) = (
+            g.strs("rung")?,
+            g.f64s("cost_factor")?,
+            g.strs("resolved")?,
+            g.f64s("failed_runs")?,
+            g.strs("is_reference")?,
+            g.strs("verdict")?,
+            g.strs("base")?,
+        );
+        // Each rung once, with its largest cost factor over the bases; walked from the
+        // reference towards the cheapest, a rung is safe while no base resolves a deviation
+        // there and none of its runs failed: the walk stops at the first rung that is not
+        // (a cheaper rung with more scatter is not vouched for by a resolved one before it).
+        let refr = (0..rung.len())
+            .find(|&i| isref[i] == "true")
+            .map(|i| rung[i].clone())
+            .unwrap_or_default();
+        let mut ladder: Vec<(String, f64, bool, String)> = Vec::new();
         for r in &rung {
-            if seen.contains(r) {
+            if r == &refr || ladder.iter().any(|l| &l.0 == r) {
                 continue;
             }
-            seen.push(r.clone());
             let idx: Vec<usize> = (0..rung.len()).filter(|&i| &rung[i] == r).collect();
-            if idx.iter().all(|&i| res[i] != "true") {
-                let c = idx.iter().map(|&i| cost[i]).fold(0.0, f64::max);
-                safe.push((r.clone(), c));
-            }
+            let c = idx.iter().map(|&i| cost[i]).fold(0.0, f64::max);
+            let why = idx
+                .iter()
+                .find(|&&i| res[i] == "true" || failed[i] > 0.0)
+                .map(|&i| format!("{} on {}", verdict[i], base[i]));
+            ladder.push((r.clone(), c, why.is_none(), why.unwrap_or_default()));
         }
-        if let Some((r, c)) = safe.iter().min_by(|a, b| a.1.total_cmp(&b.1)) {
-            lines.push((*c, format!("- **{knob}**: down to `{r}` no deviation is resolved; a run there costs {c:.2}× the reference rung.")));
+        ladder.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let stop = ladder.iter().position(|l| !l.2);
+        let safe = &ladder[..stop.unwrap_or(ladder.len())];
+        let blocked = stop.map(|k| &ladder[k]);
+        match (safe.last(), blocked) {
+            (Some((r, c, _, _)), b) => {
+                let after = b
+                    .map(|(br, _, _, why)| format!(" (at `{br}`: {why})"))
+                    .unwrap_or_default();
+                lines.push((*c, format!("- **{knob}**: down to `{r}` no deviation is resolved; a run there costs {c:.2}× the reference rung{after}.")));
+            }
+            (None, Some((br, _, _, why))) => keep.push(format!(
+                "- **{knob}**: keep `{refr}`; the next rung `{br}` resolves a deviation: {why}."
+            )),
+            (None, None) => {}
         }
     }
     lines.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -432,12 +530,51 @@ pub fn recommendation(acc: &Csv) -> Result<String, ReportError> {
             out.push('\n');
         }
     }
+    if !keep.is_empty() {
+        out.push_str("\nNot to turn:\n\n");
+        for l in keep {
+            out.push_str(&l);
+            out.push('\n');
+        }
+    }
     Ok(out)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_recommendation_stops_at_the_first_resolved_rung() {
+        // speed: 10 resolves a deviation, the cheaper 30 does not (more scatter): keep 3.
+        // dt: 0.025 and 0.05 are unresolved on both bases, 0.1 failed: down to 0.05.
+        let text = "knob,kind,rung,is_reference,base,resolved,failed_runs,cost_factor,verdict\n\
+            speed,numerics,3,true,a,false,0,1.0,reference\n\
+            speed,numerics,10,false,a,true,0,0.4,+13.7 % (2.9σ)\n\
+            speed,numerics,30,false,a,false,0,0.1,not resolved (scatter ±9 %)\n\
+            dt,numerics,0.0125,true,a,false,0,1.0,reference\n\
+            dt,numerics,0.025,false,a,false,0,0.5,not resolved\n\
+            dt,numerics,0.05,false,a,false,0,0.3,not resolved\n\
+            dt,numerics,0.1,false,a,false,2,0.2,failed in 2 of 4 runs: time step\n\
+            dt,numerics,0.0125,true,b,false,0,1.0,reference\n\
+            dt,numerics,0.025,false,b,false,0,0.6,not resolved\n\
+            dt,numerics,0.05,false,b,false,0,0.25,not resolved\n\
+            dt,numerics,0.1,false,b,false,0,0.2,not resolved\n\
+            glue,model,2,true,a,false,0,1.0,reference\n\
+            glue,model,3,false,a,true,0,0.9,+30 % (3σ)\n";
+        let r = recommendation(&Csv::parse(text, "t").unwrap()).unwrap();
+        assert!(
+            r.contains("**dt**: down to `0.05`")
+                && r.contains("0.30×")
+                && r.contains("at `0.1`: failed"),
+            "{r}"
+        );
+        assert!(
+            r.contains("**speed**: keep `3`; the next rung `10` resolves a deviation: +13.7 %"),
+            "{r}"
+        );
+        assert!(!r.contains("glue"), "model knobs are not recommended: {r}");
+    }
 
     #[test]
     fn the_pareto_front_keeps_points_cheaper_than_every_better_one() {

@@ -508,6 +508,10 @@ fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> 
         return Ok(());
     }
     for (k, s) in p.series.iter().enumerate() {
+        // A series without a name has no legend entry (another entry stands for it).
+        if s.name.is_empty() {
+            continue;
+        }
         let color = PALETTE[s.color.unwrap_or(k) % PALETTE.len()];
         area.draw(&Glyph {
             at: (6, y + 7),

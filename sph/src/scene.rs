@@ -646,6 +646,26 @@ impl Scene {
             Ok(())
         };
         let support = 2.0 * n.h_over_dx * n.dx_m;
+        // A periodic box (and the gap between the driven plates of simple shear) holds a
+        // whole number of particle spacings: the lattice is laid at (i + ½) Δx from the
+        // lower end, so a remainder leaves a seam (a gap across the periodic boundary, a
+        // layer too close to the upper plate), a weak plane that lowers the plateau (simple
+        // shear at Δx = 1.4e-4 m in the 1 × 2 mm box: 0.62 kPa instead of Y/√3 = 1.34 kPa).
+        let whole = |key: &str, len: f64| -> Result<(), SphError> {
+            let k = len / n.dx_m;
+            if k.is_finite() && (k - k.round()).abs() > 1e-6 * k.max(1.0) {
+                return Err(self.err(
+                    key,
+                    format!(
+                        "{len} m is {k:.3} particle spacings; the lattice needs a whole number: \
+                         use numerics.dx_m = {:.4e} or {:.4e}",
+                        len / k.ceil(),
+                        len / k.floor().max(1.0)
+                    ),
+                ));
+            }
+            Ok(())
+        };
         let across = |key: &str, len: f64, min: f64| -> Result<(), SphError> {
             if !(len.is_finite() && len / n.dx_m >= min) {
                 return Err(self.err(
@@ -667,6 +687,7 @@ impl Scene {
                 }
                 speed(self, "die.piston_speed_m_s", d.piston_speed_m_s)?;
                 across("die.width_m", d.width_m, 4.0)?;
+                whole("die.width_m", d.width_m)?;
                 if d.width_m < 2.0 * support * self.numerics.skin_factor() {
                     return Err(self.err(
                         "die.width_m",
@@ -729,6 +750,7 @@ impl Scene {
                 phi_ok("shear.phi", sh.phi)?;
                 speed(self, "shear.plate_speed_m_s", sh.plate_speed_m_s)?;
                 across("shear.width_m", sh.width_m, 4.0)?;
+                whole("shear.width_m", sh.width_m)?;
                 if sh.width_m < 2.0 * support * self.numerics.skin_factor() {
                     return Err(self.err(
                         "shear.width_m",
@@ -739,6 +761,7 @@ impl Scene {
                     ));
                 }
                 across("shear.height_m", sh.height_m, 8.0)?;
+                whole("shear.height_m", sh.height_m)?;
                 if !(sh.strain_end > 0.0 && sh.strain_end <= 2.0) {
                     return Err(self.err("shear.strain_end", "must lie in (0, 2]; use 0.1"));
                 }
@@ -1038,6 +1061,44 @@ mod tests {
             let e = die(extra).unwrap_err().to_string();
             assert!(e.contains(&format!("{key}:")), "{extra}: {e}");
         }
+    }
+
+    #[test]
+    fn a_periodic_box_holds_a_whole_number_of_spacings() {
+        let shear = |dx: f64, w: f64| {
+            Scene::parse(
+                &format!(
+                    "format_version = 1\nkind = \"simple-shear\"\ndim = 2\n[numerics]\ndx_m = {dx:e}\n\
+                     [shear]\nwidth_m = {w:e}\nheight_m = 2.0e-3\n"
+                ),
+                "x",
+            )
+        };
+        assert!(shear(1e-4, 1e-3).is_ok());
+        assert!(shear(1.25e-4, 1e-3).is_ok());
+        // 7.14 spacings across: refused, with the two spacings that fit.
+        let e = shear(1.4e-4, 1e-3).unwrap_err().to_string();
+        assert!(
+            e.contains("shear.width_m:") && e.contains("1.2500e-4") && e.contains("1.4286e-4"),
+            "{e}"
+        );
+        // The width fits (10 spacings), the plate gap does not (14.3).
+        let e = shear(1.4e-4, 1.4e-3).unwrap_err().to_string();
+        assert!(e.contains("shear.height_m:"), "{e}");
+        let die = Scene::parse(
+            "format_version = 1\nkind = \"die-compaction\"\ndim = 2\n[numerics]\ndx_m = 1.5e-4\n\
+             [die]\nwidth_m = 1.2e-3\nheight_m = 4.0e-3\n",
+            "x",
+        );
+        assert!(die.is_ok(), "{die:?}");
+        let e = Scene::parse(
+            "format_version = 1\nkind = \"die-compaction\"\ndim = 2\n[numerics]\ndx_m = 1.5e-4\n\
+             [die]\nwidth_m = 1.0e-3\nheight_m = 4.0e-3\n",
+            "x",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("die.width_m:"), "{e}");
     }
 
     fn output(keys: &str) -> Result<Scene, SphError> {

@@ -2,7 +2,7 @@
 //! of valid inputs must give a clear error or a usable value, never a panic or a NaN:
 //!
 //! - Scene files: mutations of the five shipped scenes at a coarse Δx (each builds at most
-//!   ≈ 200 particles). A number is replaced in 6 of 10 mutations: half the time by a
+//!   ≈ 260 particles). A number is replaced in 6 of 10 mutations: half the time by a
 //!   special token (NaN, ±inf, 1e999, 1e-320, huge and tiny numbers, strings, booleans,
 //!   arrays, tables), a quarter by the value scaled by 10^k (|k| ≤ 8), a quarter by any
 //!   f64. Every accepted scene of at most [`MAX_PARTICLES`] particles is run with at most
@@ -61,9 +61,9 @@ fn scratch(name: &str) -> PathBuf {
 // ---------------------------------------------------------------------------------------
 // Scene files.
 
-/// The shipped scenes with `numerics.dx_m` coarsened so that each builds at most ≈ 200
-/// particles (die 189, unconfined 3D ≈ 170, Brazilian 78, wall impact 3D ≈ 110 per case,
-/// shear 91); every other key is as shipped.
+/// The shipped scenes with `numerics.dx_m` coarsened so that each builds at most ≈ 260
+/// particles (die 256, unconfined 3D ≈ 170, Brazilian 78, wall impact 3D ≈ 110 per case,
+/// shear 128; die and shear at a Δx that divides their boxes); every other key is as shipped.
 fn base_scenes() -> [(&'static str, String); 5] {
     let coarse = |text: &str, dx: &str| {
         let out: Vec<String> = text
@@ -81,7 +81,7 @@ fn base_scenes() -> [(&'static str, String); 5] {
     [
         (
             "die-compaction",
-            coarse(include_str!("../scenes/die-compaction.toml"), "1.5e-4"),
+            coarse(include_str!("../scenes/die-compaction.toml"), "1.25e-4"),
         ),
         (
             "unconfined-compression",
@@ -100,7 +100,7 @@ fn base_scenes() -> [(&'static str, String); 5] {
         ),
         (
             "simple-shear",
-            coarse(include_str!("../scenes/simple-shear.toml"), "1.5e-4"),
+            coarse(include_str!("../scenes/simple-shear.toml"), "1.25e-4"),
         ),
     ]
 }

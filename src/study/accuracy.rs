@@ -1,6 +1,8 @@
 //! Running an accuracy study and reducing its runs to `accuracy.csv` (one row per knob, rung
-//! and base), `cells.csv` (one row per measured run) and `seeds.csv` (the standard error of
-//! the mean against the number of seeds), then the study's REPORT.md (`dustcal_report`).
+//! and base), `cells.csv` (one row per measured run), `seeds.csv` (the standard error of
+//! the mean against the number of seeds at a reference rung) and `scatter.csv` (the seed
+//! scatter of one run pooled over every rung of a base), then the study's REPORT.md
+//! (`dustcal_report`).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -56,12 +58,40 @@ struct Rung {
     seed1: Option<f64>,
     perturbed: Option<f64>,
     observable: String,
+    /// The solver's messages of the runs that failed (SPH runs stopped as unstable).
+    failed: Vec<String>,
+}
+
+impl Rung {
+    fn new(observable: &str) -> Self {
+        Self {
+            values: Vec::new(),
+            cpu: Vec::new(),
+            seed1: None,
+            perturbed: None,
+            observable: observable.to_string(),
+            failed: Vec::new(),
+        }
+    }
+}
+
+/// The unit of an observable, from the suffix of its summary key.
+pub fn unit_of(observable: &str) -> &'static str {
+    if observable.ends_with("_Pa") {
+        "Pa"
+    } else if observable.ends_with("_N_per_m") {
+        "N/m"
+    } else if observable.ends_with("_N") {
+        "N"
+    } else {
+        "1"
+    }
 }
 
 /// Runs (or resumes) the study of `opts.study` into `opts.out`.
 pub fn run(opts: &StudyOptions) -> anyhow::Result<Finish> {
     let f = StudyFile::find(&opts.study)?;
-    let (cells, runs) = f.plan()?;
+    let plan = f.plan()?;
     let out = &opts.out;
     std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
     let _lock = dustcal_persist::RunLock::acquire(out)
@@ -69,25 +99,41 @@ pub fn run(opts: &StudyOptions) -> anyhow::Result<Finish> {
     let text = std::fs::read(&f.path)?;
     dustcal_persist::write_atomic(&out.join("study.toml"), &text)?;
     let (w0, c0) = (Instant::now(), cpu_seconds());
-    let n_runs = runs.len();
+    let n_runs = plan.len();
+    let threads = opts.threads.unwrap_or(f.study.threads);
+    let label = format!("study {}", f.study.name);
     let job = SweepJob {
         file: None,
-        runs: runs.into_values().collect(),
+        runs: plan.runs.values().cloned().collect(),
         out: out.join("runs"),
-        label: format!("study {}", f.study.name),
+        label: label.clone(),
     };
     let sopts = SweepOptions {
-        threads: opts.threads.or(Some(f.study.threads)),
+        threads: Some(threads),
         quiet: opts.quiet,
         ..Default::default()
     };
     let r = crate::sweep::run_sweeps(&[job], &sopts, opts.checkpoint)?.remove(0);
-    let wall = w0.elapsed().as_secs_f64();
-    let cpu = cpu_seconds() - c0;
     if !r.interrupted.is_empty() {
         return Ok(Finish::Interrupted(format!(
-            "interrupted: {}/{n_runs} runs finished, the runs in flight wrote checkpoints",
-            r.skipped + r.ran
+            "interrupted: {}/{} grain runs finished, the runs in flight wrote checkpoints",
+            r.skipped + r.ran,
+            plan.runs.len()
+        )));
+    }
+    let (sph_ran, sph_left) = super::sph::run_all(
+        &plan.sph_runs,
+        &out.join("runs"),
+        threads,
+        Mode::auto(opts.quiet),
+        &label,
+    )?;
+    let wall = w0.elapsed().as_secs_f64();
+    let cpu = cpu_seconds() - c0;
+    if sph_left > 0 {
+        return Ok(Finish::Interrupted(format!(
+            "interrupted: {sph_left} of {} SPH runs left (they rerun whole)",
+            plan.sph_runs.len()
         )));
     }
     if !r.failed.is_empty() {
@@ -101,7 +147,7 @@ pub fn run(opts: &StudyOptions) -> anyhow::Result<Finish> {
                 .join("; ")
         );
     }
-    reduce(&f, &cells, out)?;
+    reduce(&f, &plan.cells, out)?;
     // The manifest: what ran and what it cost (summed over invocations).
     let mpath = out.join("study.json");
     let prev: Value = std::fs::read(&mpath)
@@ -109,6 +155,14 @@ pub fn run(opts: &StudyOptions) -> anyhow::Result<Finish> {
         .and_then(|b| serde_json::from_slice(&b).ok())
         .unwrap_or(Value::Null);
     let sum = |k: &str, x: f64| prev.get(k).and_then(Value::as_f64).unwrap_or(0.0) + x;
+    // What the study's runs cost, whichever invocation ran them: the wall time of every
+    // distinct run (each on one thread, so its CPU time).
+    let runs_cpu_s: f64 = plan
+        .dirs()
+        .filter_map(|d| std::fs::read(out.join("runs").join(d).join("summary.json")).ok())
+        .filter_map(|b| serde_json::from_slice::<Value>(&b).ok())
+        .filter_map(|v| v.get("wall_seconds").and_then(Value::as_f64))
+        .sum();
     let manifest = serde_json::json!({
         "format_version": 1,
         "study": f.study.name,
@@ -120,12 +174,13 @@ pub fn run(opts: &StudyOptions) -> anyhow::Result<Finish> {
         "revision": crate::calibrate::revision(),
         "updated_utc": utc_now(),
         "runs": n_runs,
-        "runs_ran_now": r.ran,
+        "runs_ran_now": r.ran + sph_ran,
         "seeds": f.study.seeds,
         "perturbation": f.study.perturbation,
         "resolved_sigma": RESOLVED_SIGMA,
         "wall_s": sum("wall_s", wall),
         "cpu_s": sum("cpu_s", cpu),
+        "runs_cpu_s": runs_cpu_s,
     });
     dustcal_persist::write_atomic(&mpath, serde_json::to_string_pretty(&manifest)?.as_bytes())?;
     dustcal_report::accuracy::write(out)?;
@@ -146,16 +201,17 @@ pub fn run(opts: &StudyOptions) -> anyhow::Result<Finish> {
 /// need, and how many of the study's runs are already finished in `opts.out`.
 pub fn plan_text(opts: &StudyOptions) -> anyhow::Result<String> {
     let f = StudyFile::find(&opts.study)?;
-    let (cells, runs) = f.plan()?;
-    let done = runs
-        .keys()
-        .filter(|d| opts.out.join("runs").join(d).join("summary.json").exists())
+    let plan = f.plan()?;
+    let cells = &plan.cells;
+    let done = plan
+        .dirs()
+        .filter(|d| super::sph::finished(&opts.out.join("runs").join(d)))
         .count();
     let mut s = format!(
         "study {}: {} cells, {} distinct runs ({} finished in {})\n",
         f.study.name,
         cells.len(),
-        runs.len(),
+        plan.len(),
         done,
         opts.out.display()
     );
@@ -193,23 +249,43 @@ pub fn reduce(f: &StudyFile, cells: &[super::Cell], out: &Path) -> anyhow::Resul
         "seed",
         "perturbed",
         "observable",
-        "value_Pa",
+        "unit",
+        "value",
         "cpu_s",
+        "failed",
         "dir",
     ])?;
     for c in cells {
-        let p = out.join("runs").join(&c.dir).join("summary.json");
-        let s: Value = serde_json::from_slice(
-            &std::fs::read(&p)
-                .with_context(|| format!("{}: the run is not finished", p.display()))?,
-        )?;
+        let run_dir = out.join("runs").join(&c.dir);
         let base = &f.bases[&c.base];
-        let (obs, v) = observable(base, &s)
-            .with_context(|| format!("{}: no T, S or Σ in the summary", p.display()))?;
-        let cpu = s
-            .get("wall_seconds")
-            .and_then(Value::as_f64)
-            .unwrap_or(f64::NAN);
+        // An SPH run the solver stopped as unstable: a result of its rung (no value).
+        let failed = super::sph::failure(&run_dir);
+        let (obs, v, cpu) = if let Some(why) = &failed {
+            let obs = base.observable.clone().unwrap_or_default();
+            let e = rungs
+                .entry((c.knob.clone(), c.base.clone(), c.rung.clone()))
+                .or_insert_with(|| Rung::new(&obs));
+            e.failed.push(why.clone());
+            (obs, f64::NAN, f64::NAN)
+        } else {
+            let p = run_dir.join("summary.json");
+            let s: Value = serde_json::from_slice(
+                &std::fs::read(&p)
+                    .with_context(|| format!("{}: the run is not finished", p.display()))?,
+            )?;
+            let (obs, v) = observable(base, &s).with_context(|| {
+                format!(
+                    "{}: no {} in the summary",
+                    p.display(),
+                    base.observable.as_deref().unwrap_or("T, S or Σ")
+                )
+            })?;
+            let cpu = s
+                .get("wall_seconds")
+                .and_then(Value::as_f64)
+                .unwrap_or(f64::NAN);
+            (obs, v, cpu)
+        };
         w.write_record([
             c.knob.as_str(),
             &c.rung,
@@ -218,19 +294,18 @@ pub fn reduce(f: &StudyFile, cells: &[super::Cell], out: &Path) -> anyhow::Resul
             &c.seed.to_string(),
             &c.perturbed.to_string(),
             &obs,
+            unit_of(&obs),
             &format!("{v:.6e}"),
             &format!("{cpu:.3}"),
+            failed.as_deref().unwrap_or(""),
             &c.dir.display().to_string(),
         ])?;
+        if failed.is_some() {
+            continue;
+        }
         let e = rungs
             .entry((c.knob.clone(), c.base.clone(), c.rung.clone()))
-            .or_insert_with(|| Rung {
-                values: Vec::new(),
-                cpu: Vec::new(),
-                seed1: None,
-                perturbed: None,
-                observable: obs.clone(),
-            });
+            .or_insert_with(|| Rung::new(&obs));
         if c.perturbed {
             e.perturbed = Some(v);
         } else {
@@ -255,10 +330,12 @@ pub fn reduce(f: &StudyFile, cells: &[super::Cell], out: &Path) -> anyhow::Resul
         "is_reference",
         "base",
         "observable",
+        "unit",
         "seeds",
-        "mean_Pa",
-        "std_Pa",
-        "sem_Pa",
+        "failed_runs",
+        "mean",
+        "std",
+        "sem",
         "seed_scatter_rel",
         "trajectory_scatter_rel",
         "cpu_s_per_run",
@@ -289,11 +366,27 @@ pub fn reduce(f: &StudyFile, cells: &[super::Cell], out: &Path) -> anyhow::Resul
                 let dev = m / rm - 1.0;
                 let comb = (sem * sem + rsem * rsem).sqrt();
                 let sigma = (m - rm).abs() / comb;
-                let resolved = !is_ref && sigma > RESOLVED_SIGMA;
-                let verdict = if is_ref {
+                let resolved =
+                    !is_ref && r.failed.is_empty() && rm.is_finite() && sigma > RESOLVED_SIGMA;
+                let verdict = if !r.failed.is_empty() {
+                    let n = r.failed.len() + r.values.len() + usize::from(r.perturbed.is_some());
+                    format!(
+                        "failed in {} of {n} runs: {}",
+                        r.failed.len(),
+                        r.failed[0].split(':').next().unwrap_or("unstable")
+                    )
+                } else if is_ref {
                     "reference".to_string()
+                } else if !rm.is_finite() {
+                    "not resolved (the reference rung failed)".to_string()
                 } else if resolved {
-                    format!("{:+.1} % ({sigma:.1}σ)", 100.0 * dev)
+                    // A deterministic observable (an SPH plateau at the yield stress) can
+                    // resolve a deviation far below 0.1 %: give its digits.
+                    if dev.abs() < 1e-3 {
+                        format!("{:+.1e} % ({sigma:.1}σ)", 100.0 * dev)
+                    } else {
+                        format!("{:+.1} % ({sigma:.1}σ)", 100.0 * dev)
+                    }
                 } else {
                     format!("not resolved (scatter ±{:.1} %)", 100.0 * comb / rm.abs())
                 };
@@ -305,7 +398,9 @@ pub fn reduce(f: &StudyFile, cells: &[super::Cell], out: &Path) -> anyhow::Resul
                     &is_ref.to_string(),
                     b,
                     &r.observable,
+                    unit_of(&r.observable),
                     &r.values.len().to_string(),
+                    &r.failed.len().to_string(),
                     &format!("{m:.6e}"),
                     &format!("{sd:.6e}"),
                     &format!("{sem:.6e}"),
@@ -334,9 +429,11 @@ pub fn reduce(f: &StudyFile, cells: &[super::Cell], out: &Path) -> anyhow::Resul
         "base",
         "knob",
         "rung",
+        "observable",
+        "unit",
         "seeds",
-        "mean_Pa",
-        "sem_Pa",
+        "mean",
+        "sem",
         "sem_rel",
         "deviation_from_all_rel",
     ])?;
@@ -353,6 +450,8 @@ pub fn reduce(f: &StudyFile, cells: &[super::Cell], out: &Path) -> anyhow::Resul
                 b.as_str(),
                 &k.name,
                 &k.label_of(&k.reference),
+                &r.observable,
+                unit_of(&r.observable),
                 &n.to_string(),
                 &format!("{m:.6e}"),
                 &format!("{sem:.6e}"),
@@ -363,6 +462,63 @@ pub fn reduce(f: &StudyFile, cells: &[super::Cell], out: &Path) -> anyhow::Resul
     }
     dustcal_persist::write_atomic(
         &out.join("seeds.csv"),
+        &w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
+    )?;
+
+    // The seed scatter pooled over every rung of a base (each rung's seeds are independent
+    // samples of its own mean): s² = Σ (n_i − 1) (s_i/m_i)² / Σ (n_i − 1), the relative
+    // scatter of one run, and the standard error of a mean of n seeds, s/√n.
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "base",
+        "observable",
+        "rungs",
+        "degrees_of_freedom",
+        "pooled_seed_scatter_rel",
+        "sem_rel_1_seed",
+        "sem_rel_2_seeds",
+        "sem_rel_4_seeds",
+        "sem_rel_6_seeds",
+        "seeds_for_5pct",
+    ])?;
+    for b in f.bases.keys() {
+        let (mut ss, mut dof, mut n_rungs, mut obs) = (0.0, 0.0, 0usize, String::new());
+        // Rungs of several knobs share runs (the base scene is the reference of most): each
+        // set of runs counts once.
+        let mut seen = std::collections::BTreeSet::new();
+        for ((_, rb, _), r) in &rungs {
+            if rb != b || r.values.len() < 2 || !r.failed.is_empty() {
+                continue;
+            }
+            if !seen.insert(r.values.iter().map(|v| v.to_bits()).collect::<Vec<u64>>()) {
+                continue;
+            }
+            let (m, sd) = mean_std(&r.values);
+            let k = (r.values.len() - 1) as f64;
+            ss += k * (sd / m).powi(2);
+            dof += k;
+            n_rungs += 1;
+            obs.clone_from(&r.observable);
+        }
+        if dof == 0.0 {
+            continue;
+        }
+        let s = (ss / dof).sqrt();
+        w.write_record([
+            b.as_str(),
+            &obs,
+            &n_rungs.to_string(),
+            &format!("{dof}"),
+            &format!("{s:.6}"),
+            &format!("{s:.6}"),
+            &format!("{:.6}", s / 2f64.sqrt()),
+            &format!("{:.6}", s / 2.0),
+            &format!("{:.6}", s / 6f64.sqrt()),
+            &format!("{}", ((s / 0.05).powi(2)).ceil().max(1.0)),
+        ])?;
+    }
+    dustcal_persist::write_atomic(
+        &out.join("scatter.csv"),
         &w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
     )?;
     Ok(())

@@ -11,6 +11,7 @@
 //! (its `summary.json`) is never rerun.
 
 pub mod accuracy;
+pub mod sph;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -42,21 +43,102 @@ fn default_perturbation() -> f64 {
     1e-3
 }
 
-/// `[bases.NAME]`: one experiment of a shipped sweep at one point.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// `[bases.NAME]`: what a rung is measured on. Either one experiment of a shipped sweep at
+/// one point (`sweep`, `method`, `point`; a grain run) or one scene of the SPH solver
+/// (`sph_scene`, `observable`; see [`sph`]).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Base {
-    pub sweep: PathBuf,
+    #[serde(default)]
+    pub sweep: Option<PathBuf>,
     #[serde(default)]
     pub profile: Option<String>,
-    pub method: String,
+    #[serde(default)]
+    pub method: Option<String>,
     /// The point's φ label.
-    pub point: f64,
+    #[serde(default)]
+    pub point: Option<f64>,
     #[serde(default)]
     pub variant: Option<String>,
     /// Compression bases: Σ is read at this φ grid value [-].
     #[serde(default)]
     pub sigma_at_phi: Option<f64>,
+    /// SPH bases: the scene file.
+    #[serde(default)]
+    pub sph_scene: Option<PathBuf>,
+    /// SPH bases: the summary key measured (its unit is its suffix).
+    #[serde(default)]
+    pub observable: Option<String>,
+    /// SPH bases: dotted overrides of the scene applied before the knob's (e.g. a profile's
+    /// Δx, or the lattice jitter that makes the seeds independent samples).
+    #[serde(default)]
+    pub set: toml::Table,
+}
+
+impl Base {
+    /// Is this a scene of the SPH solver (else a grain run)?
+    pub fn is_sph(&self) -> bool {
+        self.sph_scene.is_some()
+    }
+
+    /// The base's fields are those of one kind, complete.
+    fn check(&self, name: &str) -> Result<(), InputError> {
+        let field = |f: &str| format!("bases.{name}.{f}");
+        match (&self.sweep, &self.sph_scene) {
+            (Some(_), Some(_)) | (None, None) => Err(InputError::invalid(
+                format!("bases.{name}"),
+                "give either sweep (a grain experiment) or sph_scene (an SPH scene)",
+            )),
+            (Some(_), None) => {
+                if self.method.is_none() {
+                    return Err(InputError::invalid(
+                        field("method"),
+                        "give the sweep's method, e.g. \"bam-center\"",
+                    ));
+                }
+                if self.point.is_none() {
+                    return Err(InputError::invalid(
+                        field("point"),
+                        "give the sweep point's φ label, e.g. 0.35",
+                    ));
+                }
+                if self.observable.is_some() || !self.set.is_empty() {
+                    return Err(InputError::invalid(
+                        field(if self.observable.is_some() {
+                            "observable"
+                        } else {
+                            "set"
+                        }),
+                        "belongs to SPH bases; a grain base measures T, S or Σ of its sweep point",
+                    ));
+                }
+                Ok(())
+            }
+            (None, Some(_)) => {
+                if self.observable.is_none() {
+                    return Err(InputError::invalid(
+                        field("observable"),
+                        "give the summary key measured, e.g. \"plateau_shear_stress_Pa\"",
+                    ));
+                }
+                for (f, given) in [
+                    ("profile", self.profile.is_some()),
+                    ("method", self.method.is_some()),
+                    ("point", self.point.is_some()),
+                    ("variant", self.variant.is_some()),
+                    ("sigma_at_phi", self.sigma_at_phi.is_some()),
+                ] {
+                    if given {
+                        return Err(InputError::invalid(
+                            field(f),
+                            "belongs to grain bases (sweep = ...); remove it from this SPH base",
+                        ));
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
 }
 
 /// `[[knobs]]`: a ladder of settings of one dotted scene key.
@@ -114,10 +196,37 @@ pub struct Cell {
     pub is_reference: bool,
     pub base: String,
     pub seed: u64,
-    /// The trajectory-scatter twin (Δt × (1 + perturbation)).
+    /// The trajectory-scatter twin: Δt of a grain run, the Courant factor of an SPH run,
+    /// times (1 − perturbation).
     pub perturbed: bool,
     /// The run directory (relative to `DIR/runs`).
     pub dir: PathBuf,
+}
+
+/// Every cell of a study and the distinct runs behind them, by directory.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub cells: Vec<Cell>,
+    /// The grain runs (run by the sweep runner).
+    pub runs: BTreeMap<PathBuf, RunSpec>,
+    /// The SPH runs.
+    pub sph_runs: BTreeMap<PathBuf, sph::SphRun>,
+}
+
+impl Plan {
+    /// The number of distinct runs.
+    pub fn len(&self) -> usize {
+        self.runs.len() + self.sph_runs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Every run directory (relative to `DIR/runs`).
+    pub fn dirs(&self) -> impl Iterator<Item = &PathBuf> {
+        self.runs.keys().chain(self.sph_runs.keys())
+    }
 }
 
 /// The text of a TOML value as a rung label (`0.025`, `"original"` → `original`).
@@ -206,13 +315,17 @@ impl StudyFile {
         }
         let mut out = BTreeMap::new();
         for (name, b) in &self.bases {
-            let f = SweepFile::read(&b.sweep)?.with_profile(b.profile.as_deref())?;
+            b.check(name)?;
+            let (Some(sweep), Some(method), Some(point)) = (&b.sweep, &b.method, b.point) else {
+                continue;
+            };
+            let f = SweepFile::read(sweep)?.with_profile(b.profile.as_deref())?;
             let runs = f.runs()?;
             let run = runs
                 .iter()
                 .find(|r| {
-                    r.method == b.method
-                        && (r.phi_target - b.point).abs() < 1e-9
+                    &r.method == method
+                        && (r.phi_target - point).abs() < 1e-9
                         && b.variant.as_ref().is_none_or(|v| &r.variant == v)
                 })
                 .ok_or_else(|| {
@@ -220,10 +333,10 @@ impl StudyFile {
                         format!("bases.{name}"),
                         format!(
                             "{} (profile {}) has no run of method {} at φ label {}{}",
-                            b.sweep.display(),
+                            sweep.display(),
                             b.profile.as_deref().unwrap_or("-"),
-                            b.method,
-                            b.point,
+                            method,
+                            point,
                             b.variant
                                 .as_ref()
                                 .map(|v| format!(", variant {v}"))
@@ -243,11 +356,23 @@ impl StudyFile {
         Ok(out)
     }
 
-    /// Every cell of the study and the distinct runs behind them (by directory).
-    pub fn plan(&self) -> Result<(Vec<Cell>, BTreeMap<PathBuf, RunSpec>), InputError> {
+    /// Every cell of the study and the distinct runs behind them.
+    pub fn plan(&self) -> Result<Plan, InputError> {
         let bases = self.base_runs()?;
+        let sph_bases = self
+            .bases
+            .iter()
+            .filter(|(_, b)| b.is_sph())
+            .map(|(n, b)| {
+                Ok((
+                    n.clone(),
+                    sph::BaseScene::load(n, b, self.study.seeds.len())?,
+                ))
+            })
+            .collect::<Result<BTreeMap<_, _>, InputError>>()?;
         let mut cells = Vec::new();
         let mut runs: BTreeMap<PathBuf, RunSpec> = BTreeMap::new();
+        let mut sph_runs: BTreeMap<PathBuf, sph::SphRun> = BTreeMap::new();
         for (i, k) in self.knobs.iter().enumerate() {
             let field = format!("knobs[{i}] ({})", k.name);
             if k.rungs.len() < 2 {
@@ -286,6 +411,29 @@ impl StudyFile {
             for rung in &k.rungs {
                 for b in &k.bases {
                     for (si, &seed) in self.study.seeds.iter().enumerate() {
+                        let cell = |perturbed: bool, dir: PathBuf| Cell {
+                            knob: k.name.clone(),
+                            rung: k.label_of(rung),
+                            is_reference: rung == &k.reference,
+                            base: b.clone(),
+                            seed,
+                            perturbed,
+                            dir,
+                        };
+                        if let Some(sb) = sph_bases.get(b) {
+                            let label = format!("{field}, rung {}", k.label_of(rung));
+                            for perturbed in [false, true] {
+                                if perturbed && si != 0 {
+                                    continue;
+                                }
+                                let p = perturbed.then_some(self.study.perturbation);
+                                let run = sb.scene(&k.sets(rung), seed, p, &label)?;
+                                let dir = PathBuf::from(b).join(run.key());
+                                sph_runs.entry(dir.clone()).or_insert(run);
+                                cells.push(cell(perturbed, dir));
+                            }
+                            continue;
+                        }
                         let base = &bases[&(b.clone(), seed)];
                         let scene = scene_with(&base.scene, &k.sets(rung)).map_err(|e| {
                             InputError::invalid(
@@ -316,26 +464,26 @@ impl StudyFile {
                                 dir: dir.clone(),
                                 scene: s,
                             });
-                            cells.push(Cell {
-                                knob: k.name.clone(),
-                                rung: k.label_of(rung),
-                                is_reference: rung == &k.reference,
-                                base: b.clone(),
-                                seed,
-                                perturbed,
-                                dir,
-                            });
+                            cells.push(cell(perturbed, dir));
                         }
                     }
                 }
             }
         }
-        Ok((cells, runs))
+        Ok(Plan {
+            cells,
+            runs,
+            sph_runs,
+        })
     }
 }
 
-/// The observable of a base run's summary: T, S or Σ at the base's φ [Pa].
+/// The observable of a base run's summary: T, S or Σ at the base's φ [Pa] of a grain
+/// run, the named key of an SPH run.
 pub fn observable(base: &Base, summary: &serde_json::Value) -> Option<(String, f64)> {
+    if let Some(k) = &base.observable {
+        return Some((k.clone(), summary.get(k)?.as_f64()?));
+    }
     if let Some(phi) = base.sigma_at_phi {
         let at = summary.get("compressive_strength_Pa_at")?;
         let v = at
