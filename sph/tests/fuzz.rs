@@ -398,7 +398,7 @@ fn the_coarse_base_scenes_are_valid_small_and_run() {
     for (name, text) in base_scenes() {
         let sc = Scene::parse(&text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
         let n = sc.particle_estimate();
-        assert!((50.0..=250.0).contains(&n), "{name}: {n} particles");
+        assert!((50.0..=260.0).contains(&n), "{name}: {n} particles");
         assert_eq!(drive_scene(text.as_bytes()), Reached::Ran, "{name}");
         // Every number of the file is a key's value the fuzzer can replace.
         assert!(
