@@ -4,7 +4,7 @@
 //! F_c over δ ∈ [−δ_c, 3δ₀], then times 10⁴ solves. Run: `cargo bench --bench jkr`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use dustcal::contact::jkr;
+use dustcal::engine::contact::jkr;
 use dustcal::material::Material;
 use std::hint::black_box;
 

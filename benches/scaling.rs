@@ -13,7 +13,7 @@ use std::time::Duration;
 use criterion::{
     BenchmarkId, Criterion, SamplingMode, Throughput, criterion_group, criterion_main,
 };
-use dustcal::effects::Effects;
+use dustcal::engine::effects::Effects;
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation};
 use dustcal::generate::GeneratorSpec;
 use dustcal::material::Material;

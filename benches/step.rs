@@ -4,7 +4,7 @@
 //! contact count is printed so that contact-steps/s follow.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use dustcal::effects::{Effects, Spring};
+use dustcal::engine::effects::{Effects, Spring};
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation};
 use dustcal::generate::GeneratorSpec;
 use dustcal::material::Material;
@@ -68,7 +68,7 @@ fn bench(c: &mut Criterion) {
         (
             "damping-off",
             Effects {
-                damping: dustcal::effects::Damping::None,
+                damping: dustcal::engine::effects::Damping::None,
                 ..Effects::default()
             },
         ),

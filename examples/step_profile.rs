@@ -3,14 +3,13 @@
 //! [noprefetch]` (the last word switches off the kernel's prefetch of grain j). Prints
 //! grain-steps/s and contact-steps/s of the timed steps.
 
-use dustcal::effects::Effects;
+use dustcal::engine::effects::Effects;
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation};
 use dustcal::generate::GeneratorSpec;
 use dustcal::material::Material;
 
 fn main() {
     let no_prefetch = std::env::args().any(|a| a == "noprefetch");
-    dustcal::kernel::prefetch_j_grains(!no_prefetch);
     let args: Vec<usize> = std::env::args()
         .skip(1)
         .filter(|a| a != "noprefetch")
@@ -38,6 +37,7 @@ fn main() {
     let dt = DEFAULT_DT_FRACTION * m.sliding_period;
     pool.install(|| {
         let mut sim = Simulation::new(m.clone(), Effects::default(), dt, &sample).expect("sim");
+        sim.kernel.prefetch = !no_prefetch;
         for _ in 0..20 {
             sim.step().expect("step");
         }

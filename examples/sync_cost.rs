@@ -11,7 +11,7 @@
 //! `cargo run --release --example sync_cost -- WORK PHASES STEPS`; WORK is the cost per
 //! element and phase (11 ≈ 40 µs, 33 ≈ 120 µs per phase on one thread here).
 
-use dustcal::team::SpinBarrier;
+use dustcal::engine::team::SpinBarrier;
 use rayon::prelude::*;
 use std::time::Instant;
 

@@ -84,26 +84,27 @@ fn input_error(e: PersistError) -> InputError {
 /// run. A checkpoint resumes bit for bit only under the same code.
 const SOURCES: &[&str] = &[
     include_str!("checkpoint.rs"),
-    include_str!("engine.rs"),
-    include_str!("kernel.rs"),
-    include_str!("contacts.rs"),
-    include_str!("ledger.rs"),
-    include_str!("walls.rs"),
-    include_str!("effects.rs"),
+    include_str!("engine/mod.rs"),
+    include_str!("engine/kernel.rs"),
+    include_str!("engine/verlet_list.rs"),
+    include_str!("engine/ledger.rs"),
+    include_str!("engine/walls.rs"),
+    include_str!("engine/effects.rs"),
     include_str!("material.rs"),
     include_str!("sample.rs"),
-    include_str!("neighbors.rs"),
+    include_str!("engine/neighbors.rs"),
     include_str!("output.rs"),
     include_str!("run.rs"),
-    include_str!("contact/mod.rs"),
-    include_str!("contact/jkr.rs"),
-    include_str!("contact/pointers.rs"),
-    include_str!("contact/rolling.rs"),
-    include_str!("contact/sliding.rs"),
-    include_str!("contact/twisting.rs"),
+    include_str!("engine/contact/mod.rs"),
+    include_str!("engine/contact/jkr.rs"),
+    include_str!("engine/contact/pointers.rs"),
+    include_str!("engine/contact/rolling.rs"),
+    include_str!("engine/contact/sliding.rs"),
+    include_str!("engine/contact/twisting.rs"),
     include_str!("experiment/mod.rs"),
-    include_str!("experiment/box_walls.rs"),
+    include_str!("engine/box_walls.rs"),
     include_str!("experiment/compression.rs"),
+    include_str!("experiment/plates.rs"),
     include_str!("experiment/shear.rs"),
     include_str!("experiment/strength.rs"),
     include_str!("experiment/tensile.rs"),
@@ -126,16 +127,6 @@ pub fn build_fingerprint() -> &'static str {
         }
         format!("{:016x}", fnv1a64(&all))
     })
-}
-
-/// The scene as the checkpoint records it: its parsed content as JSON, without the
-/// free-text description (which changes nothing).
-pub fn scene_identity(scene: &crate::scene::Scene) -> Value {
-    let mut v = serde_json::to_value(scene).expect("a scene serialises to JSON");
-    if let Some(info) = v.get_mut("scene").and_then(Value::as_object_mut) {
-        info.remove("description");
-    }
-    v
 }
 
 static INTERRUPT: AtomicBool = AtomicBool::new(false);
@@ -192,7 +183,7 @@ pub struct Checkpointer {
 }
 
 impl Checkpointer {
-    /// A checkpointer writing `path` for a run of `scene` (identity from [`scene_identity`]).
+    /// A checkpointer writing `path` for a run of `scene` (identity from `Scene::identity`).
     pub fn new(path: PathBuf, policy: Policy, scene: Value) -> Self {
         let now = Instant::now();
         Self {

@@ -3,20 +3,10 @@
 //! 1997, Wada et al. 2007, Seizinger et al. 2012), its sample generators and experiments.
 
 pub mod checkpoint;
-pub mod contact;
-pub mod contacts;
-pub mod effects;
 pub mod engine;
 pub mod error;
-pub mod kernel;
-pub mod lanes;
-pub mod ledger;
 pub mod material;
-pub mod neighbors;
-pub mod prefetch;
 pub mod sample;
-pub mod team;
-pub mod walls;
 
 pub mod calibrate;
 pub mod campaign;
@@ -30,7 +20,6 @@ pub mod io;
 pub mod observe;
 pub mod output;
 pub mod overrides;
-pub mod parallel;
 pub mod progress;
 pub mod run;
 pub mod scene;

@@ -409,7 +409,7 @@ fn main() -> ExitCode {
                 Some(0) => Err(anyhow::anyhow!(
                     "--threads: must be at least 1 (leave it out for one thread per core)"
                 )),
-                Some(n) => match dustcal::parallel::pool_of(n, "--threads") {
+                Some(n) => match dustcal::engine::parallel::pool_of(n, "--threads") {
                     Ok(pool) => pool.install(|| run(&scene, &out, &opts, generate_only)),
                     Err(e) => Err(e.into()),
                 },
@@ -433,7 +433,7 @@ fn main() -> ExitCode {
         ),
         Command::Sweep(SweepCommand { sub: Some(sub), .. }) => run_campaign(sub),
         Command::PhiNc { file, out, quiet } => {
-            dustcal::generate::run_phi_nc(&file, &out, quiet).map_err(anyhow::Error::from)
+            dustcal::sweep::phi_nc::run_phi_nc(&file, &out, quiet).map_err(anyhow::Error::from)
         }
         Command::Calibrate {
             profile,

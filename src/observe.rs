@@ -10,8 +10,8 @@
 
 use nalgebra::Vector3;
 
+use crate::engine::neighbors::HashGrid;
 use crate::material::Material;
-use crate::neighbors::HashGrid;
 use crate::sample::Sample;
 
 /// Default inset of the measuring cuboid from the grain-centre bounding box, in radii.

@@ -8,19 +8,17 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, Checkpointer, Policy};
 use crate::engine::{Simulation, time_step};
 use crate::error::{InputError, RunError};
-use crate::experiment::{Cx, Driver, Outcome};
+use crate::experiment::{Cx, Driver, Outcome, base_summary};
 use crate::generate::GeneratorSpec;
 use crate::generate::compaction::{CompactionSpec, Compactor, as_input};
 use crate::io::trajectory::Trajectory;
-use crate::material::{CM_PER_NM, J_PER_ERG, Material, N_PER_DYN};
-use crate::output::{Series, Summary};
+use crate::material::{J_PER_ERG, Material};
+use crate::output::Summary;
 use crate::sample::{Provenance, Sample};
 use crate::scene::{Experiment, Scene};
 
@@ -170,32 +168,6 @@ fn built_sample(
         .sorted_spatially(material.radius))
 }
 
-/// Common summary keys of every run.
-pub fn base_summary(scene: &Scene, sim: &Simulation, steps: u64, wall: f64) -> Summary {
-    let mut s = Summary::default();
-    s.set("scene", scene.scene.name.clone());
-    s.set("seed", scene.scene.seed);
-    s.set("particles", sim.len() as u64);
-    s.set("steps", steps);
-    s.set("dt_s", sim.dt);
-    s.set("wall_seconds", wall);
-    s.set(
-        "grain_steps_per_second",
-        if wall > 0.0 {
-            sim.len() as f64 * steps as f64 / wall
-        } else {
-            0.0
-        },
-    );
-    s.set("effects", sim.effects.names());
-    s.set("dustcal_version", env!("CARGO_PKG_VERSION"));
-    s.set("build_fingerprint", crate::checkpoint::build_fingerprint());
-    s.set("threads", rayon::current_num_threads() as u64);
-    s.set("contacts", sim.contacts() as u64);
-    s.set("coordination_number", sim.coordination_number());
-    s
-}
-
 /// What to do with a checkpoint found in the output directory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Resume {
@@ -237,8 +209,8 @@ pub fn run_scene(scene: &Scene, out: &Path, quiet: bool) -> Result<Summary, RunE
 /// The experiment of a run as resumable state (`docs/checkpoints.md`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 enum RunState {
-    PairPulloff(PairPulloff),
-    Free(Free),
+    PairPulloff(crate::experiment::pair_pulloff::PairPulloff),
+    Free(crate::experiment::free::Free),
     Tensile(crate::experiment::tensile::Tensile),
     Shear(crate::experiment::shear::Shear),
     Compression(crate::experiment::compression::Compression),
@@ -247,7 +219,9 @@ enum RunState {
 
 impl RunState {
     fn start(scene: &Scene, sim: &mut Simulation, wall: f64) -> Result<Self, RunError> {
-        use crate::experiment::{compression, shear, tensile};
+        use crate::experiment::{
+            compression, free::Free, pair_pulloff::PairPulloff, shear, tensile,
+        };
         Ok(match &scene.experiment {
             Experiment::PairPulloff { speed_cm_s } => {
                 Self::PairPulloff(PairPulloff::new(sim, *speed_cm_s))
@@ -255,13 +229,31 @@ impl RunState {
             Experiment::Free {
                 steps,
                 initial_speed_cm_s,
-            } => Self::Free(Free::new(scene, sim, *steps, *initial_speed_cm_s)),
-            Experiment::Tensile(p) => Self::Tensile(tensile::Tensile::start(scene, sim, p, wall)?),
-            Experiment::Shear(p) => Self::Shear(shear::Shear::start(scene, sim, p, wall)?),
+            } => Self::Free(Free::new(
+                scene.scene.seed,
+                sim,
+                *steps,
+                *initial_speed_cm_s,
+            )),
+            Experiment::Tensile(p) => Self::Tensile(tensile::Tensile::start(
+                scene.effects.plate_glue(),
+                sim,
+                p,
+                wall,
+            )?),
+            Experiment::Shear(p) => Self::Shear(shear::Shear::start(
+                scene.effects.plate_glue(),
+                sim,
+                p,
+                wall,
+            )?),
             Experiment::Compression(p) => Self::Compression(compression::Compression::new(sim, p)?),
-            Experiment::Bench(p) => {
-                Self::Bench(crate::experiment::bench::Bench::start(scene, sim, p, wall)?)
-            }
+            Experiment::Bench(p) => Self::Bench(crate::experiment::bench::Bench::start(
+                scene.scene.seed,
+                sim,
+                p,
+                wall,
+            )?),
             Experiment::Generate => unreachable!("a generate run has no time steps"),
         })
     }
@@ -393,10 +385,10 @@ pub fn run_scene_with(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Su
         ..
     }) = scene.experiment
     {
-        let pool = crate::parallel::pool_of(n, "experiment.threads")?;
+        let pool = crate::engine::parallel::pool_of(n, "experiment.threads")?;
         return pool.install(|| run_scene_on_pool(scene, out, opts));
     }
-    crate::parallel::on_pool(|| run_scene_on_pool(scene, out, opts))
+    crate::engine::parallel::on_pool(|| run_scene_on_pool(scene, out, opts))
 }
 
 fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Summary, RunError> {
@@ -411,7 +403,7 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
     let mut ck = Checkpointer::new(
         out.join(checkpoint::FILE_NAME),
         opts.checkpoint,
-        checkpoint::scene_identity(scene),
+        scene.identity(),
     );
     let exists = ck.path().exists();
     let resume = match (opts.resume, exists) {
@@ -495,7 +487,9 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
                     t.start(&e.sim, out)?;
                 }
                 let cx = Cx {
-                    scene,
+                    name: &scene.scene.name,
+                    seed: scene.scene.seed,
+                    series_every: scene.output.series_every,
                     out,
                     wall_seconds: ck.wall_seconds(),
                 };
@@ -569,7 +563,9 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
         t.finish(&sim, out)?;
     }
     let cx = Cx {
-        scene,
+        name: &scene.scene.name,
+        seed: scene.scene.seed,
+        series_every: scene.output.series_every,
         out,
         wall_seconds: ck.wall_seconds(),
     };
@@ -667,7 +663,7 @@ fn write_generated(
 /// Summary of a built sample: φ (N V_p / V in the measuring cuboid, docs/generators.md),
 /// n_c, method and the time it took.
 fn generate_summary(scene: &Scene, sim: &Simulation, sample: &Sample, seconds: f64) -> Summary {
-    let mut s = base_summary(scene, sim, 0, seconds);
+    let mut s = base_summary(&scene.scene.name, scene.scene.seed, sim, 0, seconds);
     s.set("method", sample.provenance.generator.clone());
     s.set(
         "filling_factor",
@@ -676,235 +672,4 @@ fn generate_summary(scene: &Scene, sim: &Simulation, sample: &Sample, seconds: f
     let hist = crate::observe::contact_histogram(sample);
     s.set("contact_histogram", hist);
     s
-}
-
-/// Pull-off of two grains: grain 0 fixed, grain 1 pulled along x at constant speed until
-/// the contact breaks (model.md §3; expected F_c m_n and δ_c).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct PairPulloff {
-    /// Pull speed [cm s⁻¹].
-    speed: f64,
-    max_steps: u64,
-    max_attraction: f64,
-    /// Stretch at the break [cm].
-    break_stretch: Option<f64>,
-    series: Series,
-}
-
-impl PairPulloff {
-    fn new(sim: &mut Simulation, speed: f64) -> Self {
-        let m = &sim.material;
-        // Travel from δ₀ to beyond δ_c, with margin.
-        let max_steps =
-            ((3.0 * (m.pair.delta0 + m.pair.delta_c)) / (speed * sim.dt)).ceil() as u64 + 10;
-        sim.prescribe(0, V3::zeros(), V3::zeros());
-        sim.prescribe(1, V3::new(speed, 0.0, 0.0), V3::zeros());
-        Self {
-            speed,
-            max_steps,
-            max_attraction: 0.0,
-            break_stretch: None,
-            series: Series::new(&["time_s", "stretch_nm", "normal_force_N"]),
-        }
-    }
-}
-
-impl Driver for PairPulloff {
-    fn advance(&mut self, sim: &mut Simulation, cx: &Cx) -> Result<bool, RunError> {
-        if self.break_stretch.is_some() || sim.steps >= self.max_steps {
-            return Ok(false);
-        }
-        sim.step()?;
-        let stretch = (sim.pos[1] - sim.pos[0]).norm() - 2.0 * sim.material.radius;
-        // Force on the moving grain along the pull direction; attraction is negative.
-        let f = sim.force[1].x;
-        self.max_attraction = self.max_attraction.max(-f);
-        if sim.steps.is_multiple_of(cx.scene.output.series_every) {
-            self.series
-                .push(vec![sim.time, stretch / CM_PER_NM, f * N_PER_DYN]);
-        }
-        if sim.contacts() == 0 {
-            self.break_stretch = Some(stretch);
-        }
-        Ok(true)
-    }
-
-    fn estimate(&self) -> u64 {
-        self.max_steps
-    }
-
-    fn finish(self, sim: &Simulation, cx: &Cx) -> Result<Outcome, RunError> {
-        let m = &sim.material;
-        let mut s = base_summary(cx.scene, sim, sim.steps, cx.wall_seconds);
-        s.set("speed_cm_s", self.speed);
-        s.set("max_attraction_N", self.max_attraction * N_PER_DYN);
-        s.set(
-            "expected_pull_off_N",
-            m.pair.f_c * m.normal_modifier * N_PER_DYN,
-        );
-        s.set(
-            "break_stretch_nm",
-            self.break_stretch.map(|d| d / CM_PER_NM),
-        );
-        s.set("expected_delta_c_nm", m.pair.delta_c / CM_PER_NM);
-        s.set("stretch_resolution_nm", self.speed * sim.dt / CM_PER_NM);
-        Ok(Outcome {
-            summary: s,
-            series: self.series,
-            tables: Vec::new(),
-        })
-    }
-}
-
-fn ledger_columns() -> Vec<&'static str> {
-    vec![
-        "time_s",
-        "kinetic_FcDc",
-        "rotational_FcDc",
-        "potential_FcDc",
-        "dissipated_rolling_FcDc",
-        "dissipated_sliding_FcDc",
-        "dissipated_twisting_FcDc",
-        "dissipated_damping_FcDc",
-        "dissipated_contact_FcDc",
-        "dissipated_wall_FcDc",
-        "external_work_FcDc",
-        "glue_work_FcDc",
-        "ledger_error_rel",
-        "contacts",
-        "contacts_made",
-        "contacts_broken",
-    ]
-}
-
-/// Free evolution of the sample for a number of steps, with the energy ledger's closure
-/// error E_mech + E_diss − W_ext − E₀ relative to the initial energy scale (model.md §3.6).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct Free {
-    steps: u64,
-    /// Initial speed [cm s⁻¹].
-    speed: f64,
-    done: u64,
-    /// Initial ledger total and energy scale [erg]; energy unit F_c δ_c [erg].
-    e0: f64,
-    scale: f64,
-    unit: f64,
-    worst: f64,
-    series: Series,
-}
-
-impl Free {
-    fn new(scene: &Scene, sim: &mut Simulation, steps: u64, speed: f64) -> Self {
-        if speed > 0.0 {
-            // Isotropic random velocities of magnitude `speed`, net momentum removed.
-            let mut rng = ChaCha8Rng::seed_from_u64(scene.scene.seed ^ 0x005e_ed0f_f7ee);
-            let mut vel: Vec<V3> = (0..sim.len())
-                .map(|_| {
-                    let cos_t: f64 = rng.random_range(-1.0..1.0);
-                    let phi: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-                    let sin_t = (1.0 - cos_t * cos_t).sqrt();
-                    speed * V3::new(sin_t * phi.cos(), sin_t * phi.sin(), cos_t)
-                })
-                .collect();
-            let mean = vel.iter().fold(V3::zeros(), |a, v| a + v) / vel.len() as f64;
-            vel.iter_mut().for_each(|v| *v -= mean);
-            sim.set_velocities(vel);
-        }
-        let mut f = Self {
-            steps,
-            speed,
-            done: 0,
-            e0: sim.ledger.total(),
-            scale: (sim.ledger.kinetic + sim.ledger.rotational + sim.ledger.potential().abs())
-                .max(f64::MIN_POSITIVE),
-            unit: sim.material.energy_unit(),
-            worst: 0.0,
-            series: Series::new(&ledger_columns()),
-        };
-        if sim.effects.ledger {
-            let row = f.row(sim, 0.0);
-            f.series.push(row);
-        }
-        f
-    }
-
-    fn row(&self, sim: &Simulation, err: f64) -> Vec<f64> {
-        let (l, unit) = (&sim.ledger, self.unit);
-        vec![
-            sim.time,
-            l.kinetic / unit,
-            l.rotational / unit,
-            l.potential() / unit,
-            l.dissipated_rolling / unit,
-            l.dissipated_sliding / unit,
-            l.dissipated_twisting / unit,
-            l.dissipated_damping / unit,
-            l.dissipated_contact / unit,
-            l.dissipated_wall / unit,
-            l.external_work / unit,
-            l.glue_work / unit,
-            err,
-            sim.contacts() as f64,
-            l.contacts_made as f64,
-            l.contacts_broken as f64,
-        ]
-    }
-}
-
-impl Driver for Free {
-    fn advance(&mut self, sim: &mut Simulation, cx: &Cx) -> Result<bool, RunError> {
-        if self.done >= self.steps {
-            return Ok(false);
-        }
-        sim.step()?;
-        self.done += 1;
-        let err = if sim.effects.ledger {
-            (sim.ledger.total() - self.e0).abs() / self.scale
-        } else {
-            f64::NAN
-        };
-        self.worst = self.worst.max(if err.is_nan() { 0.0 } else { err });
-        if sim.steps.is_multiple_of(cx.scene.output.series_every) && sim.effects.ledger {
-            let row = self.row(sim, err);
-            self.series.push(row);
-        }
-        Ok(true)
-    }
-
-    fn estimate(&self) -> u64 {
-        self.steps
-    }
-
-    fn finish(self, sim: &Simulation, cx: &Cx) -> Result<Outcome, RunError> {
-        let mut s = base_summary(cx.scene, sim, self.steps, cx.wall_seconds);
-        s.set("initial_speed_cm_s", self.speed);
-        if sim.effects.ledger {
-            let l = &sim.ledger;
-            s.set("ledger_error_rel", self.worst);
-            s.set("energy_unit_J", self.unit * J_PER_ERG);
-            s.set("initial_mechanical_energy_J", self.e0 * J_PER_ERG);
-            s.set(
-                "final_kinetic_energy_J",
-                (l.kinetic + l.rotational) * J_PER_ERG,
-            );
-            s.set("dissipated_total_J", l.dissipated() * J_PER_ERG);
-            for (k, v) in [
-                ("dissipated_rolling_J", l.dissipated_rolling),
-                ("dissipated_sliding_J", l.dissipated_sliding),
-                ("dissipated_twisting_J", l.dissipated_twisting),
-                ("dissipated_damping_J", l.dissipated_damping),
-                ("dissipated_contact_J", l.dissipated_contact),
-                ("dissipated_wall_J", l.dissipated_wall),
-            ] {
-                s.set(k, v * J_PER_ERG);
-            }
-            s.set("contacts_made", l.contacts_made);
-            s.set("contacts_broken", l.contacts_broken);
-        }
-        Ok(Outcome {
-            summary: s,
-            series: self.series,
-            tables: Vec::new(),
-        })
-    }
 }

@@ -55,6 +55,13 @@ pub struct Provenance {
     pub software: String,
 }
 
+impl Provenance {
+    /// The `software` entry of a sample this build writes: "dustcal <version>".
+    pub fn this_software() -> String {
+        format!("dustcal {}", env!("CARGO_PKG_VERSION"))
+    }
+}
+
 /// A sample of identical spherical grains.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
@@ -114,7 +121,7 @@ impl Sample {
     /// Rebuilds the contact list geometrically: every pair closer than 2r gets a relaxed
     /// contact (model.md §7.1 contact reset). Uses a cell grid; O(N).
     pub fn detect_contacts(&mut self, radius: f64) {
-        let grid = crate::neighbors::HashGrid::from_points(2.0 * radius, &self.positions);
+        let grid = crate::engine::neighbors::HashGrid::from_points(2.0 * radius, &self.positions);
         let mut contacts = Vec::new();
         for (i, xi) in self.positions.iter().enumerate() {
             for j in grid.within(&self.positions, xi, 2.0 * radius) {

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::effects::Effects;
+use crate::engine::effects::Effects;
 use crate::engine::{DEFAULT_DT_FRACTION, DEFAULT_SKIN_RADII};
 use crate::error::InputError;
 use crate::generate::GeneratorSpec;
@@ -166,6 +166,19 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// The scene as a checkpoint records it: its parsed content as JSON, without the
+    /// free-text description (which changes nothing).
+    pub fn identity(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).expect("a scene serialises to JSON");
+        if let Some(info) = v
+            .get_mut("scene")
+            .and_then(serde_json::Value::as_object_mut)
+        {
+            info.remove("description");
+        }
+        v
+    }
+
     /// Parses and validates a scene from TOML text; `origin` names it in messages.
     pub fn parse(text: &str, origin: &Path) -> Result<Self, InputError> {
         let scene: Scene = toml::from_str(text)

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dustcal::effects::Effects;
+use dustcal::engine::effects::Effects;
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation};
 use dustcal::generate::GeneratorSpec;
 use dustcal::material::Material;

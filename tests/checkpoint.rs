@@ -17,13 +17,13 @@ use std::time::Duration;
 
 use common::{Finished, opts, read_finished};
 use dustcal::checkpoint::{self, Policy};
+use dustcal::engine::box_walls;
+use dustcal::engine::walls::WallModifiers;
 use dustcal::engine::{Simulation, time_step};
 use dustcal::error::RunError;
-use dustcal::experiment::box_walls;
 use dustcal::material::Material;
 use dustcal::run::{Resume, run_scene_with};
 use dustcal::scene::Scene;
-use dustcal::walls::WallModifiers;
 use nalgebra::Vector3;
 use serde_json::Value;
 

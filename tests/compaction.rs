@@ -1,6 +1,6 @@
 //! Static compaction, stabilisation, expansion and relaxation (model.md §6.4–6.6).
 
-use dustcal::effects::Effects;
+use dustcal::engine::effects::Effects;
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation, time_step};
 use dustcal::generate::{
     self, CompactionMode, CompactionSpec, Expansion, ExpansionParams, GeneratorSpec, PhiMeasure,
@@ -376,7 +376,7 @@ fn check_expansion_claim(raw: &Expansion, stab: &Expansion, r: &TargetReport) {
 #[test]
 #[ignore = "diagnostic: prints a uniaxial compaction trace, ~2 min"]
 fn trace_uniaxial() {
-    use dustcal::experiment::box_walls;
+    use dustcal::engine::box_walls;
     let m = Material::silicate();
     let base = rbd(22.0, 12.0).build(&m, 1, None).unwrap();
     let dt = time_step(&m, DEFAULT_DT_FRACTION).unwrap();

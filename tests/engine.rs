@@ -3,13 +3,13 @@
 
 use std::path::Path;
 
-use dustcal::effects::{Damping, DampingStart, Effects, Glue, Spring};
+use dustcal::engine::effects::{Damping, DampingStart, Effects, Glue, Spring};
+use dustcal::engine::walls::Wall;
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation, StateLengths};
 use dustcal::material::Material;
 use dustcal::run::run_scene;
 use dustcal::sample::{Provenance, Sample};
 use dustcal::scene::Scene;
-use dustcal::walls::Wall;
 use nalgebra::Vector3;
 
 type V3 = Vector3<f64>;
@@ -586,14 +586,14 @@ series_every = 50
     let scene = Scene::parse(text, Path::new("inline")).unwrap();
     let dir = std::env::temp_dir().join(format!("dustcal-det-{}", std::process::id()));
     let one = run_with_threads(1, &scene, &dir.join("one"));
-    let teams = dustcal::team::runs();
+    let teams = dustcal::engine::team::runs();
     let two = run_with_threads(2, &scene, &dir.join("two"));
     // On two threads most steps run as one team (the rest, after a rebuild, as rayon
     // passes): the comparison covers both paths.
     assert!(
-        dustcal::team::runs() > teams + 100,
+        dustcal::engine::team::runs() > teams + 100,
         "the 2-thread run took the team path in {} of 300 steps",
-        dustcal::team::runs() - teams
+        dustcal::engine::team::runs() - teams
     );
     assert_eq!(one.0, two.0, "summaries differ");
     assert_eq!(one.1, two.1, "series differ");

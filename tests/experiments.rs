@@ -4,13 +4,13 @@ mod common;
 
 use std::path::PathBuf;
 
-use dustcal::effects::Effects;
+use dustcal::engine::effects::Effects;
+use dustcal::engine::walls::Wall;
 use dustcal::engine::{Simulation, time_step};
 use dustcal::material::Material;
 use dustcal::output::Summary;
 use dustcal::sample::Sample;
 use dustcal::scene::Scene;
-use dustcal::walls::Wall;
 use nalgebra::Vector3;
 
 fn out_dir(name: &str) -> PathBuf {
@@ -117,8 +117,8 @@ fn wall_force_is_the_sum_of_the_grain_forces() {
         .collect();
     let sample = Sample::at_rest(m.params.clone(), pos, Default::default());
     let mut effects = Effects::none();
-    effects.sliding = dustcal::effects::Spring::Inelastic;
-    effects.rolling = dustcal::effects::Spring::Elastic;
+    effects.sliding = dustcal::engine::effects::Spring::Inelastic;
+    effects.rolling = dustcal::engine::effects::Spring::Elastic;
     let dt = time_step(&m, 0.025).unwrap();
     let mut sim = Simulation::new(m, effects, dt, &sample).unwrap();
     let mut w = Wall::new("floor", Vector3::zeros(), Vector3::y()).unwrap();

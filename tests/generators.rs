@@ -458,7 +458,7 @@ fn generator_spec_from_toml_and_validation() {
 #[test]
 fn sweep_writes_a_csv_with_units() {
     let m = silicate();
-    let cfg = generate::SweepConfig {
+    let cfg = dustcal::sweep::phi_nc::PhiNcConfig {
         bam_particles: 600,
         migrations: vec![Migration::Center],
         trajectories: vec![Trajectory::RandomImpact],
@@ -471,7 +471,7 @@ fn sweep_writes_a_csv_with_units() {
     let dir = std::env::temp_dir().join(format!("dustcal-sweep-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("phi_nc.csv");
-    let rows = generate::phi_nc_sweep(&m, &cfg, Some(&path), None).unwrap();
+    let rows = dustcal::sweep::phi_nc::phi_nc_sweep(&m, &cfg, Some(&path), None).unwrap();
     assert_eq!(rows.len(), 3);
     let text = std::fs::read_to_string(&path).unwrap();
     assert!(text.starts_with("method,variant,m1,m2,") && text.contains(",phi_bulk,"));
@@ -494,7 +494,7 @@ fn phi_nc_file_runs_and_rejects_typos() {
     )
     .unwrap();
     let out = dir.join("out");
-    generate::run_phi_nc(&file, &out, true).unwrap();
+    dustcal::sweep::phi_nc::run_phi_nc(&file, &out, true).unwrap();
     let csv = std::fs::read_to_string(out.join("phi_nc.csv")).unwrap();
     assert!(csv.contains(",n_c_bulk,"));
     assert_eq!(csv.lines().count(), 1 + 6);
@@ -504,9 +504,9 @@ fn phi_nc_file_runs_and_rejects_typos() {
     // The shipped file parses; a typo is rejected with the file named.
     let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps/phi-nc.toml");
     let text = std::fs::read_to_string(shipped).unwrap();
-    let f = generate::PhiNcFile::parse(&text, std::path::Path::new(shipped)).unwrap();
-    assert_eq!(f.sweep, generate::SweepConfig::default());
-    assert!(generate::PhiNcFile::parse("[sweep]\nseed = [1]\n", &file).is_err());
+    let f = dustcal::sweep::phi_nc::PhiNcFile::parse(&text, std::path::Path::new(shipped)).unwrap();
+    assert_eq!(f.sweep, dustcal::sweep::phi_nc::PhiNcConfig::default());
+    assert!(dustcal::sweep::phi_nc::PhiNcFile::parse("[sweep]\nseed = [1]\n", &file).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -610,9 +610,9 @@ fn measure_phi_nc_and_timing() {
         t.elapsed().as_secs_f64(),
         observe::aggregate_bulk(&s, &m, 0.5).0
     );
-    let cfg = generate::SweepConfig::default();
+    let cfg = dustcal::sweep::phi_nc::PhiNcConfig::default();
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/phi_nc_sweep.csv");
-    let rows = generate::phi_nc_sweep(&m, &cfg, Some(&path), None).unwrap();
+    let rows = dustcal::sweep::phi_nc::phi_nc_sweep(&m, &cfg, Some(&path), None).unwrap();
     for r in rows {
         println!(
             "{:8} {:28} m1={:.1} m2={:.1} p={:.2} N={:6} phi={:.4} nc_bulk={:.3} nc_all={:.3} phi_c={:.4}",

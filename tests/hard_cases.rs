@@ -8,16 +8,16 @@
 //! The cases, invariants and measured numbers are tabulated in `docs/hard-cases.md`.
 //! Set `HARD_CASES_VERBOSE=1` to print the measured numbers.
 
-use dustcal::contact::jkr;
-use dustcal::effects::{Damping, Effects, Glue, GlueReference, Spring};
+use dustcal::engine::box_walls::fit_box;
+use dustcal::engine::contact::jkr;
+use dustcal::engine::effects::{Damping, Effects, Glue, GlueReference, Spring};
+use dustcal::engine::walls::{Wall, WallModifiers};
 use dustcal::engine::{MAX_DT_FRACTION, Simulation, time_step};
 use dustcal::error::RunError;
-use dustcal::experiment::box_walls::fit_box;
 use dustcal::generate::{BamParams, LatticeParams, Migration, Stacking, bam, lattice};
 use dustcal::material::{Material, MaterialParams};
 use dustcal::observe::phi_characteristic;
 use dustcal::sample::{ContactState, Provenance, Sample};
-use dustcal::walls::{Wall, WallModifiers};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

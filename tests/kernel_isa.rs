@@ -7,7 +7,8 @@
 
 mod common;
 
-use dustcal::effects::{Effects, Glue};
+use dustcal::engine::effects::{Effects, Glue};
+use dustcal::engine::kernel::Isa;
 use nalgebra::Vector3;
 
 /// Positions, velocities, angular velocities and the ledger total after the run, and the
@@ -22,8 +23,8 @@ struct State {
 }
 
 fn run(baseline: bool, fx: Effects) -> State {
-    dustcal::kernel::force_baseline_kernel(baseline);
     let mut sim = common::bam_simulation(1500, 3, fx);
+    sim.kernel.isa = if baseline { Isa::Baseline } else { Isa::Detect };
     if fx.glue.is_some() {
         common::glue_plate_below(&mut sim);
     }
@@ -35,7 +36,6 @@ fn run(baseline: bool, fx: Effects) -> State {
         active += sim.last_tally.active;
         batched += sim.last_tally.batched;
     }
-    dustcal::kernel::force_baseline_kernel(false);
     State {
         pos: sim.pos.clone(),
         vel: sim.vel.clone(),
@@ -46,8 +46,7 @@ fn run(baseline: bool, fx: Effects) -> State {
     }
 }
 
-/// One test for all effect sets: the baseline switch is a process-wide flag, so the
-/// runs must not overlap with another test's.
+/// Every effect set, each run once per build.
 #[test]
 fn avx2_and_baseline_kernels_give_the_same_bits() {
     assert!(

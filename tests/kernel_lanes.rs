@@ -2,12 +2,13 @@
 //! lane does the scalar operations in the same order, and a lane that makes, breaks or
 //! limits a contact is handed to the scalar code. Checked on a kicked cake, where all
 //! of these happen, for several effect sets (each its own monomorphised kernel). The
-//! scalar runs also go without the kernel's prefetch of grain j ([`dustcal::prefetch`]),
+//! scalar runs also go without the kernel's prefetch of grain j ([`dustcal::engine::prefetch`]),
 //! so the comparison covers that hint too.
 
 mod common;
 
-use dustcal::effects::{Damping, Effects, Glue, Spring};
+use dustcal::engine::effects::{Damping, Effects, Glue, Spring};
+use dustcal::engine::kernel::KernelOptions;
 
 /// Bits of positions, velocities and angular velocities after the run, and the pairs
 /// made, broken and finished on the lane path over it.
@@ -20,9 +21,12 @@ struct Outcome {
 }
 
 fn run(fx: Effects, scalar: bool) -> Outcome {
-    dustcal::kernel::force_scalar_pairs(scalar);
-    dustcal::kernel::prefetch_j_grains(!scalar);
     let mut sim = common::bam_simulation(1200, 5, fx);
+    sim.kernel = KernelOptions {
+        lanes: !scalar,
+        prefetch: !scalar,
+        ..KernelOptions::default()
+    };
     if fx.glue.is_some() {
         common::glue_plate_below(&mut sim);
     }
@@ -36,8 +40,6 @@ fn run(fx: Effects, scalar: bool) -> Outcome {
         batched += sim.last_tally.batched;
         active += sim.last_tally.active;
     }
-    dustcal::kernel::force_scalar_pairs(false);
-    dustcal::kernel::prefetch_j_grains(true);
     let bits = [&sim.pos, &sim.vel, &sim.omega]
         .iter()
         .flat_map(|v| v.iter().flat_map(|x| x.iter().map(|c| c.to_bits())))

@@ -1,10 +1,10 @@
 //! Two-body checks of the grain engine against closed forms.
 
-use dustcal::effects::{Damping, Effects, Spring};
+use dustcal::engine::effects::{Damping, Effects, Spring};
+use dustcal::engine::walls::Wall;
 use dustcal::engine::{DEFAULT_DT_FRACTION, Simulation};
 use dustcal::material::Material;
 use dustcal::sample::{Provenance, Sample};
-use dustcal::walls::Wall;
 use nalgebra::Vector3;
 use std::f64::consts::PI;
 
@@ -266,15 +266,15 @@ fn twisting_spring_linear_then_saturated_on_both_signs() {
 fn twisting_limit_applies_to_negative_angles_too() {
     let m = Material::silicate();
     assert_eq!(
-        dustcal::contact::twisting::limit(-1.0, m.phi_twist_crit),
+        dustcal::engine::contact::twisting::limit(-1.0, m.phi_twist_crit),
         -m.phi_twist_crit
     );
     assert_eq!(
-        dustcal::contact::twisting::limit(1.0, m.phi_twist_crit),
+        dustcal::engine::contact::twisting::limit(1.0, m.phi_twist_crit),
         m.phi_twist_crit
     );
     assert_eq!(
-        dustcal::contact::twisting::limit(-0.001, m.phi_twist_crit),
+        dustcal::engine::contact::twisting::limit(-0.001, m.phi_twist_crit),
         -0.001
     );
 }
@@ -379,7 +379,7 @@ fn time_step_above_the_stability_limit_is_rejected() {
 /// κ = 1 + (κ_max − 1)(1 − d/8r) at the pair midpoint's distance d from the plate ([P] §4.1).
 #[test]
 fn glued_pair_pulls_off_at_kappa_fc() {
-    use dustcal::effects::Glue;
+    use dustcal::engine::effects::Glue;
     let m = Material::silicate();
     let glue = Glue::default();
     for d_radii in [3.0, 6.0, 10.0] {

@@ -11,14 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{CalibrationError, CellError, Result};
 
-/// Name of the filling-factor column (dimensionless).
-pub const COL_PHI: &str = "phi";
-/// Name of the mean-strength column, in pascals.
-pub const COL_STRENGTH: &str = "strength_Pa";
-/// Name of the per-run standard-deviation column, in pascals.
-pub const COL_STD: &str = "strength_std_Pa";
-/// Name of the run-count column (number of runs averaged into the row).
-pub const COL_RUNS: &str = "runs";
+use crate::columns::{METHOD, PHI, RUNS, STRENGTH, STRENGTH_STD, VARIANT};
 
 /// CSV text with `#` comment lines (and blank lines) removed, remembering the
 /// original line number of every kept line so that errors point into the
@@ -157,12 +150,12 @@ impl StrengthTable {
             })
         };
         let (i_phi, i_s, i_std, i_runs) = (
-            require(COL_PHI)?,
-            require(COL_STRENGTH)?,
-            require(COL_STD)?,
-            require(COL_RUNS)?,
+            require(PHI)?,
+            require(STRENGTH)?,
+            require(STRENGTH_STD)?,
+            require(RUNS)?,
         );
-        let (i_variant, i_method) = (find("variant"), find("method"));
+        let (i_variant, i_method) = (find(VARIANT), find(METHOD));
 
         let mut points = Vec::new();
         for record in rdr.records() {
@@ -197,29 +190,29 @@ impl StrengthTable {
                     ))
                 }
             };
-            let phi = number(i_phi, COL_PHI)?;
+            let phi = number(i_phi, PHI)?;
             if phi <= 0.0 || phi >= 1.0 {
                 return Err(bad(
-                    COL_PHI,
+                    PHI,
                     cell(i_phi),
                     "filling factor must satisfy 0 < phi < 1",
                     "give phi as a volume fraction, not a percentage",
                 ));
             }
-            let strength_pa = number(i_s, COL_STRENGTH)?;
-            let strength_std_pa = number(i_std, COL_STD)?;
+            let strength_pa = number(i_s, STRENGTH)?;
+            let strength_std_pa = number(i_std, STRENGTH_STD)?;
             if strength_std_pa < 0.0 {
                 return Err(bad(
-                    COL_STD,
+                    STRENGTH_STD,
                     cell(i_std),
                     "standard deviation is negative",
                     "give the sample standard deviation (>= 0) in Pa",
                 ));
             }
-            let runs_f = number(i_runs, COL_RUNS)?;
+            let runs_f = number(i_runs, RUNS)?;
             if runs_f < 1.0 || runs_f.fract() != 0.0 || runs_f > f64::from(u32::MAX) {
                 return Err(bad(
-                    COL_RUNS,
+                    RUNS,
                     cell(i_runs),
                     "run count must be a whole number >= 1",
                     "give the number of runs averaged into this row",
@@ -342,7 +335,7 @@ impl StrengthTable {
             Some(p) => Err(CalibrationError::BadValue(Box::new(CellError {
                 file: self.source.clone(),
                 line: p.line,
-                column: COL_STRENGTH.to_string(),
+                column: STRENGTH.to_string(),
                 value: p.strength_pa.to_string(),
                 problem: format!("strength must be > 0 for {why}"),
                 fix: "drop rows where the sample did not resist (strength 0) or fit a range above them".to_string(),

@@ -4,6 +4,7 @@
 //! formats only, never on the grain engine.
 
 pub mod cli;
+pub mod columns;
 pub mod data;
 pub mod error;
 pub mod fit;

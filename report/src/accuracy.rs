@@ -385,7 +385,7 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
         acc.f64s("trajectory_scatter_rel")?,
     );
     for i in 0..kn.len() {
-        let pct = |v: f64| crate::markdown::percent(v, 1);
+        let pct = |v: f64| crate::numbers::percent(v, 1);
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {:.2} | {} | {} | {} |",
@@ -420,7 +420,7 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
             c.strs("seeds_for_5pct")?,
         );
         for i in 0..b.len() {
-            let pct = |v: f64| crate::markdown::percent(v, 1);
+            let pct = |v: f64| crate::numbers::percent(v, 1);
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -446,7 +446,7 @@ pub fn write(dir: &Path) -> Result<(), ReportError> {
             place[0].reference
         ));
         for q in &place {
-            let pct = |v: f64| crate::markdown::percent(v, 0);
+            let pct = |v: f64| crate::numbers::percent(v, 0);
             let _ = writeln!(
                 s,
                 "| {} | {:.1} | {} | {} | {} |",

@@ -3,6 +3,7 @@
 //! drawn empty. Laws: [P] = Seizinger, Speith & Kley 2013; T_SPH of Blum & Schräpler 2004;
 //! Σ_SPH of Güttler et al. 2009 (all in `dustcal_calibration::laws`).
 
+use dustcal_calibration::columns as col;
 use std::path::{Path, PathBuf};
 
 use dustcal_calibration::laws;
@@ -207,8 +208,8 @@ fn strength_points(
     marker: Marker,
 ) -> Result<Series, ReportError> {
     let x = t.f64s(x_col)?;
-    let y: Vec<f64> = t.f64s("strength_Pa")?.iter().map(|v| v / KPA).collect();
-    let e: Vec<f64> = t.f64s("strength_std_Pa")?.iter().map(|v| v / KPA).collect();
+    let y: Vec<f64> = t.f64s(col::STRENGTH)?.iter().map(|v| v / KPA).collect();
+    let e: Vec<f64> = t.f64s(col::STRENGTH_STD)?.iter().map(|v| v / KPA).collect();
     Ok(Series::new(name, Style::Points, x, y)
         .with_err(e)
         .with_color(color)
@@ -320,10 +321,10 @@ fn curves(
         return skipped(name, title, format!("the profile ran no `{sweep}` sweep"));
     };
     // One run per distinct φ label (the first seed), at most four, lowest to highest.
-    let targets = runs.f64s("phi_target")?;
-    let dirs = runs.strs("dir")?;
-    let phis = runs.f64s("phi")?;
-    let methods = runs.strs("method")?;
+    let targets = runs.f64s(col::PHI_TARGET)?;
+    let dirs = runs.strs(col::DIR)?;
+    let phis = runs.f64s(col::PHI)?;
+    let methods = runs.strs(col::METHOD)?;
     let mut picked: Vec<(f64, String, f64, String)> = Vec::new();
     for i in 0..targets.len() {
         if !picked
@@ -423,8 +424,8 @@ fn by_variant(
         Axis::log("tensile strength T [kPa]"),
     );
     let mut k = 0;
-    for (method, gm) in t.group_by("method")? {
-        for (variant, g) in gm.group_by("variant")? {
+    for (method, gm) in t.group_by(col::METHOD)? {
+        for (variant, g) in gm.group_by(col::VARIANT)? {
             let label = if variant == "default" {
                 method.clone()
             } else {
@@ -499,7 +500,7 @@ pub fn cake_types(c: &Calibration) -> Built {
     let mut tables: Vec<(String, Csv)> = Vec::new();
     for sweep in ["tensile-bam", "tensile-sc", "tensile-cake-types"] {
         if let Some(t) = c.sweep_table(sweep, "tensile.csv") {
-            for (method, g) in t.group_by("method")? {
+            for (method, g) in t.group_by(col::METHOD)? {
                 tables.push((method, g));
             }
         }
@@ -660,7 +661,7 @@ pub fn shear_fit(c: &Calibration) -> Built {
         Axis::log("filling factor φ [-]"),
         Axis::log("shear strength S [kPa]"),
     );
-    for (k, (m, g)) in t.group_by("method")?.into_iter().enumerate() {
+    for (k, (m, g)) in t.group_by(col::METHOD)?.into_iter().enumerate() {
         p.push(strength_points(
             &g,
             &format!("{m} (ours)"),
@@ -710,7 +711,7 @@ pub fn compression(c: &Calibration) -> Built {
         Axis::linear("filling factor φ_box [-]"),
         Axis::log("compressive strength Σ [kPa]"),
     );
-    for (k, (v, g)) in t.group_by("variant")?.into_iter().enumerate() {
+    for (k, (v, g)) in t.group_by(col::VARIANT)?.into_iter().enumerate() {
         // Variants of the compression sweep are named by the wall speed: v10 = 10 cm/s.
         let label = match v.strip_prefix('v').and_then(|x| x.parse::<f64>().ok()) {
             Some(speed) => format!("ours, wall at {speed} cm/s"),
@@ -1019,8 +1020,8 @@ pub fn dissipation(c: &Calibration) -> Built {
     let Some(runs) = c.sweep_table(sweep, "runs.csv") else {
         return skipped(name, title, "the profile ran no `tensile-energy` sweep");
     };
-    let dirs = runs.strs("dir")?;
-    let methods = runs.strs("method")?;
+    let dirs = runs.strs(col::DIR)?;
+    let methods = runs.strs(col::METHOD)?;
     let channels = [
         "rolling", "sliding", "twisting", "damping", "contact", "wall",
     ];

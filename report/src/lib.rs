@@ -8,6 +8,7 @@ pub mod accuracy;
 pub mod data;
 pub mod error;
 pub mod manifest;
+pub mod numbers;
 pub mod plot;
 pub mod xyz;
 

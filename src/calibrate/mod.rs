@@ -439,7 +439,7 @@ fn run_stage(
         pr.set_after(Some(cx.after_s));
         pr.line("building the φ–n_c map");
         crate::progress::with_heartbeat(&pr, Duration::from_secs(60), || {
-            crate::generate::run_phi_nc_with(&p.file, &p.set, &dir, true)
+            crate::sweep::phi_nc::run_phi_nc_with(&p.file, &p.set, &dir, true)
         })?;
         pr.inc("φ–n_c map written");
         pr.finish("");

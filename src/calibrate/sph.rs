@@ -178,7 +178,7 @@ impl Plan {
                 0 => rayon::current_num_threads(),
                 n => n,
             };
-            let res = crate::parallel::pool_of(threads, "sph.threads")?
+            let res = crate::engine::parallel::pool_of(threads, "sph.threads")?
                 .install(|| dustcal_sph::scenes::run(&sc, Some(&dir)))
                 .with_context(|| format!("sph scene {name}, {src}, model {m}"))?;
             write_run(&dir, &res, &sc)?;

@@ -255,7 +255,7 @@ pub fn run_task(
         resume: crate::run::Resume::IfPresent,
         allow_other_build: false,
     };
-    let pool = crate::parallel::pool_of(m.threads_per_task, "threads_per_task")?;
+    let pool = crate::engine::parallel::pool_of(m.threads_per_task, "threads_per_task")?;
     match pool.install(|| crate::run::run_scene_with(&run.scene, &dir, &opts)) {
         Ok(_) => Ok(TaskOutcome::Ran),
         Err(crate::error::RunError::Interrupted { .. }) => Ok(TaskOutcome::Interrupted),

@@ -10,18 +10,12 @@
 
 use std::time::Instant;
 
-use nalgebra::Vector3;
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{Cx, Driver, Outcome};
+use super::{Cx, Driver, Outcome, random_velocities};
 use crate::engine::Simulation;
 use crate::error::{InputError, RunError};
 use crate::output::Series;
-use crate::scene::Scene;
-
-type V3 = Vector3<f64>;
 
 fn default_warmup() -> u64 {
     50
@@ -152,7 +146,7 @@ pub struct Bench {
 
 impl Bench {
     pub fn start(
-        scene: &Scene,
+        seed: u64,
         sim: &mut Simulation,
         p: &BenchParams,
         wall: f64,
@@ -162,7 +156,7 @@ impl Bench {
             sim.set_velocities(random_velocities(
                 sim.len(),
                 p.initial_speed_cm_s,
-                scene.scene.seed,
+                seed ^ 0x00be_7c40_57e9,
             ));
         }
         Ok(Self {
@@ -179,23 +173,6 @@ impl Bench {
             fresh: true,
         })
     }
-}
-
-/// Isotropic random velocities of magnitude `speed` [cm s⁻¹], net momentum removed.
-fn random_velocities(n: usize, speed: f64, seed: u64) -> Vec<V3> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x00be_7c40_57e9);
-    let mut vel: Vec<V3> = (0..n)
-        .map(|_| {
-            // Uniform on the sphere: cos θ uniform in [−1, 1], φ uniform in [0, 2π).
-            let cos_t: f64 = rng.random_range(-1.0..1.0);
-            let phi: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-            let sin_t = (1.0 - cos_t * cos_t).sqrt();
-            speed * V3::new(sin_t * phi.cos(), sin_t * phi.sin(), cos_t)
-        })
-        .collect();
-    let mean = vel.iter().fold(V3::zeros(), |a, v| a + v) / n.max(1) as f64;
-    vel.iter_mut().for_each(|v| *v -= mean);
-    vel
 }
 
 impl Driver for Bench {
@@ -241,7 +218,7 @@ impl Driver for Bench {
         let n = sim.len() as f64;
         let t = self.timed_seconds;
         let steps = p.steps as f64;
-        let mut s = crate::run::base_summary(cx.scene, sim, sim.steps, cx.wall_seconds);
+        let mut s = cx.base_summary(sim, sim.steps);
         let gs = if t > 0.0 { n * steps / t } else { 0.0 };
         // Contact-steps/s from the final contact count, so that the ratio of the two
         // speeds is exactly contacts/particles; the mean over the timed steps is

@@ -8,13 +8,13 @@ use std::collections::BTreeMap;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::box_walls::{self, BOTTOM, TOP};
 use super::strength::BlockMean;
 use super::{Cx, Driver, Outcome, positive, um};
 use crate::engine::Simulation;
+use crate::engine::box_walls::{self, BOTTOM, TOP};
+use crate::engine::walls::WallModifiers;
 use crate::error::{InputError, RunError};
 use crate::output::{Series, Summary};
-use crate::walls::WallModifiers;
 
 type V3 = Vector3<f64>;
 
@@ -435,9 +435,9 @@ impl Compression {
             let name = format!("sample_phi{target:.2}.dcs");
             let s = sim.to_sample(crate::sample::Provenance {
                 generator: "compaction".into(),
-                seed: cx.scene.scene.seed,
+                seed: cx.seed,
                 params: serde_json::json!({ "phi_box": b.phi, "wall_speed_cm_s": self.p.wall_speed_cm_s }),
-                software: format!("dustcal {}", env!("CARGO_PKG_VERSION")),
+                software: crate::sample::Provenance::this_software(),
             });
             crate::io::sample_file::write_sample(&cx.out.join(&name), &s)?;
             self.saved.push(name);
@@ -463,7 +463,6 @@ impl Driver for Compression {
 
     fn finish(self, sim: &Simulation, cx: &Cx) -> Result<Outcome, RunError> {
         let p = &self.p;
-        let scene = cx.scene;
         let mut table = Series::new(&["phi", "strength_Pa", "n_c", "sigma_sph_Pa"]);
         let mut at = BTreeMap::new();
         let mut nc_at = BTreeMap::new();
@@ -476,7 +475,7 @@ impl Driver for Compression {
                 nc_at.insert(phi_key(g), serde_json::json!(nc));
             }
         }
-        let mut s = crate::run::base_summary(scene, sim, sim.steps, cx.wall_seconds);
+        let mut s = cx.base_summary(sim, sim.steps);
         s.set("experiment", "compression");
         s.set(
             "compressive_strength_Pa_at",
@@ -508,7 +507,7 @@ impl Driver for Compression {
         s.set("samples_saved", self.saved);
         let comment = format!(
             "dustcal compression '{}': Σ(φ) resampled on the φ grid; phi [-] = φ_box, strength_Pa = top-wall pressure [Pa], n_c [-], sigma_sph_Pa = Güttler et al. 2009 reference [Pa]",
-            scene.scene.name
+            cx.name
         );
         Ok(Outcome {
             summary: s,

@@ -4,8 +4,9 @@
 //! `docs/experiments.md`.
 
 pub mod bench;
-pub mod box_walls;
 pub mod compression;
+pub(crate) mod free;
+pub(crate) mod pair_pulloff;
 pub(crate) mod plates;
 pub mod shear;
 pub mod strength;
@@ -14,14 +15,16 @@ pub mod tensile;
 use std::path::Path;
 
 use nalgebra::Vector3;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::engine::Simulation;
+use crate::engine::box_walls::{BOTTOM, TOP};
 use crate::error::{InputError, RunError};
 use crate::material::CM_PER_UM;
 use crate::output::{Series, Summary};
-use crate::scene::Scene;
 
 pub use bench::BenchParams;
 pub use compression::{CompressionParams, Precompact};
@@ -115,11 +118,68 @@ impl Push {
 
 /// What a resumable experiment sees besides the simulation.
 pub struct Cx<'a> {
-    pub scene: &'a Scene,
+    /// The scene's name (`[scene] name`).
+    pub name: &'a str,
+    /// The scene's seed (`[scene] seed`).
+    pub seed: u64,
+    /// Steps between two series rows (`[output] series_every`).
+    pub series_every: u64,
     /// Output directory (experiments that write files mid-run, e.g. samples at given φ).
     pub out: &'a Path,
     /// Wall time of the run so far, over all its resumed parts [s].
     pub wall_seconds: f64,
+}
+
+impl Cx<'_> {
+    /// The summary keys every run shares, after `steps` steps of `sim`.
+    pub fn base_summary(&self, sim: &Simulation, steps: u64) -> Summary {
+        base_summary(self.name, self.seed, sim, steps, self.wall_seconds)
+    }
+}
+
+/// Common summary keys of every run: scene name and seed, grains, steps, Δt, wall time
+/// [s] and throughput, effects, version and build, threads, contacts and n_c.
+pub fn base_summary(name: &str, seed: u64, sim: &Simulation, steps: u64, wall: f64) -> Summary {
+    let mut s = Summary::default();
+    s.set("scene", name.to_string());
+    s.set("seed", seed);
+    s.set("particles", sim.len() as u64);
+    s.set("steps", steps);
+    s.set("dt_s", sim.dt);
+    s.set("wall_seconds", wall);
+    s.set(
+        "grain_steps_per_second",
+        if wall > 0.0 {
+            sim.len() as f64 * steps as f64 / wall
+        } else {
+            0.0
+        },
+    );
+    s.set("effects", sim.effects.names());
+    s.set("dustcal_version", env!("CARGO_PKG_VERSION"));
+    s.set("build_fingerprint", crate::checkpoint::build_fingerprint());
+    s.set("threads", rayon::current_num_threads() as u64);
+    s.set("contacts", sim.contacts() as u64);
+    s.set("coordination_number", sim.coordination_number());
+    s
+}
+
+/// Isotropic random velocities of magnitude `speed` [cm s⁻¹], net momentum removed; each
+/// experiment salts the scene's seed with its own constant (`rng_seed`).
+pub(crate) fn random_velocities(n: usize, speed: f64, rng_seed: u64) -> Vec<V3> {
+    let mut rng = ChaCha8Rng::seed_from_u64(rng_seed);
+    let mut vel: Vec<V3> = (0..n)
+        .map(|_| {
+            // Uniform on the sphere: cos θ uniform in [−1, 1], φ uniform in [0, 2π).
+            let cos_t: f64 = rng.random_range(-1.0..1.0);
+            let phi: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let sin_t = (1.0 - cos_t * cos_t).sqrt();
+            speed * V3::new(sin_t * phi.cos(), sin_t * phi.sin(), cos_t)
+        })
+        .collect();
+    let mean = vel.iter().fold(V3::zeros(), |a, v| a + v) / n.max(1) as f64;
+    vel.iter_mut().for_each(|v| *v -= mean);
+    vel
 }
 
 /// A resumable experiment: all of its loop state lives in the (serialisable) driver, the
@@ -152,8 +212,8 @@ impl PushPhase {
         if travel > 0 {
             // The speed is trimmed so that each plate moves exactly `per_wall`.
             let v = per_wall / (travel as f64 * sim.dt);
-            sim.walls[box_walls::BOTTOM].velocity = V3::new(0.0, v, 0.0);
-            sim.walls[box_walls::TOP].velocity = V3::new(0.0, -v, 0.0);
+            sim.walls[BOTTOM].velocity = V3::new(0.0, v, 0.0);
+            sim.walls[TOP].velocity = V3::new(0.0, -v, 0.0);
         } else {
             Self::stop_walls(sim);
         }
@@ -242,7 +302,7 @@ pub(crate) const DISSIPATION_COLUMNS: [&str; 9] = [
 ];
 
 /// The ledger's dissipation channels [erg], in the order of [`DISSIPATION_COLUMNS`].
-pub(crate) fn dissipation(l: &crate::ledger::Ledger) -> [f64; 9] {
+pub(crate) fn dissipation(l: &crate::engine::ledger::Ledger) -> [f64; 9] {
     [
         l.dissipated_rolling,
         l.dissipated_sliding,

@@ -6,17 +6,17 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use super::box_walls::{self, BOTTOM, BoxWalls, TOP};
 use super::compression::{CompactInfo, Compaction};
 use super::strength::Strength;
 use super::{Cx, Driver, Outcome, Precompact, Push, PushPhase, um};
-use crate::effects::Glue;
 use crate::engine::Simulation;
+use crate::engine::box_walls::{self, BOTTOM, BoxWalls, TOP};
+use crate::engine::effects::Glue;
+use crate::engine::walls::Wall;
 use crate::error::{InputError, RunError};
 use crate::material::CM_PER_UM;
 use crate::observe;
 use crate::output::{Series, Summary};
-use crate::walls::Wall;
 
 type V3 = nalgebra::Vector3<f64>;
 
@@ -235,7 +235,7 @@ where
             unreachable!("finish() follows advance() == false, which only the main phase returns")
         };
         let fit = &start.fit;
-        let mut s = crate::run::base_summary(cx.scene, sim, sim.steps, cx.wall_seconds);
+        let mut s = cx.base_summary(sim, sim.steps);
         if let Some(info) = &self.compact {
             info.record(&mut s);
         }

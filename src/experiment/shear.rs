@@ -6,17 +6,16 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::box_walls::{self, BOTTOM, BoxWalls, TOP};
 use super::plates::{PlateRun, PlateSpec, PlateStart, record_strength};
 use super::strength::{self, BlockMean, PlateChoice};
 use super::{Precompact, Push, positive, um};
-use crate::effects::Glue;
 use crate::engine::Simulation;
+use crate::engine::box_walls::{self, BOTTOM, BoxWalls, TOP};
+use crate::engine::effects::Glue;
+use crate::engine::walls::{Wall, WallModifiers};
 use crate::error::{InputError, RunError};
 use crate::material::PA_PER_BA;
 use crate::output::{Series, Summary};
-use crate::scene::Scene;
-use crate::walls::{Wall, WallModifiers};
 
 type V3 = Vector3<f64>;
 
@@ -98,19 +97,14 @@ pub(crate) struct ShearSpec(pub ShearParams);
 pub(crate) type Shear = PlateRun<ShearSpec>;
 
 impl Shear {
-    /// Starts the test on `sim` (its current sample, no walls).
+    /// Starts the test on `sim` (its current sample, no walls), with `glue` at the plates.
     pub fn start(
-        scene: &Scene,
+        glue: Glue,
         sim: &mut Simulation,
         p: &ShearParams,
         wall_seconds: f64,
     ) -> Result<Self, RunError> {
-        PlateRun::new(
-            ShearSpec(p.clone()),
-            super::tensile::pull_glue(scene),
-            sim,
-            wall_seconds,
-        )
+        PlateRun::new(ShearSpec(p.clone()), glue, sim, wall_seconds)
     }
 }
 

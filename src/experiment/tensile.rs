@@ -5,18 +5,17 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::box_walls::{self, BOTTOM, BoxWalls, TOP};
 use super::plates::{PlateRun, PlateSpec, PlateStart, record_strength};
 use super::strength::{self, BlockMean, PlateChoice};
 use super::{DISSIPATION_COLUMNS, Precompact, Push, dissipation, positive, um};
-use crate::effects::Glue;
 use crate::engine::Simulation;
+use crate::engine::box_walls::{self, BOTTOM, BoxWalls, TOP};
+use crate::engine::effects::Glue;
+use crate::engine::walls::{Wall, WallModifiers};
 use crate::error::{InputError, RunError};
 use crate::material::{J_PER_ERG, PA_PER_BA};
 use crate::output::{Series, Summary};
 use crate::sample::Sample;
-use crate::scene::Scene;
-use crate::walls::{Wall, WallModifiers};
 
 type V3 = Vector3<f64>;
 
@@ -122,11 +121,6 @@ impl TensileParams {
     }
 }
 
-/// The glue of the pull: the scene's `[effects.glue]`, else the paper's (κ_max = 2 over 8 r).
-pub(crate) fn pull_glue(scene: &Scene) -> Glue {
-    scene.effects.glue.unwrap_or_default()
-}
-
 /// The tensile test's part of a [`PlateRun`]: the pull.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct TensileSpec(pub TensileParams);
@@ -135,14 +129,14 @@ pub(crate) struct TensileSpec(pub TensileParams);
 pub(crate) type Tensile = PlateRun<TensileSpec>;
 
 impl Tensile {
-    /// Starts the test on `sim` (its current sample, no walls).
+    /// Starts the test on `sim` (its current sample, no walls), with `glue` at the plates.
     pub fn start(
-        scene: &Scene,
+        glue: Glue,
         sim: &mut Simulation,
         p: &TensileParams,
         wall_seconds: f64,
     ) -> Result<Self, RunError> {
-        PlateRun::new(TensileSpec(p.clone()), pull_glue(scene), sim, wall_seconds)
+        PlateRun::new(TensileSpec(p.clone()), glue, sim, wall_seconds)
     }
 }
 

@@ -13,9 +13,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{check_count, finish, progress_tick, random_unit_vector};
+use crate::engine::neighbors::HashGrid;
 use crate::error::InputError;
 use crate::material::Material;
-use crate::neighbors::HashGrid;
 use crate::sample::{Provenance, Sample};
 
 /// Angles tried on each 2-contact circle (the original's 64).
@@ -525,7 +525,7 @@ pub fn bam_with_stats(
         generator: name.into(),
         seed,
         params: serde_json::json!({"bam": params, "stats": stats}),
-        software: super::software(),
+        software: Provenance::this_software(),
     };
     Ok((finish(material, positions, provenance), stats))
 }

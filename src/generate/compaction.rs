@@ -27,15 +27,15 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::relax::{OnMaxSteps, RelaxOutcome, RelaxParams, relax, relax_keyed};
-use super::{GeneratorSpec, random_unit_vector, software};
-use crate::effects::Effects;
+use super::{GeneratorSpec, random_unit_vector};
+use crate::engine::box_walls::{self, BOTTOM, TOP};
+use crate::engine::effects::Effects;
+use crate::engine::walls::{Wall, WallModifiers};
 use crate::engine::{DEFAULT_DT_FRACTION, Simulation, time_step};
 use crate::error::{InputError, RunError};
-use crate::experiment::box_walls::{self, BOTTOM, TOP};
 use crate::material::{CM_PER_NM, Material};
 use crate::observe::{self, DEFAULT_INSET_RADII};
 use crate::sample::{Provenance, Sample};
-use crate::walls::{Wall, WallModifiers};
 
 type V3 = Vector3<f64>;
 
@@ -457,7 +457,7 @@ fn prov(seed: u64, params: serde_json::Value) -> Provenance {
         generator: "compaction".into(),
         seed,
         params,
-        software: software(),
+        software: Provenance::this_software(),
     }
 }
 

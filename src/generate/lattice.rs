@@ -149,7 +149,7 @@ pub fn lattice(
         generator: "lattice".into(),
         seed,
         params: serde_json::json!({"size_um": params.size_um, "occupancy": p, "stacking": params.stacking}),
-        software: super::software(),
+        software: Provenance::this_software(),
     };
     Ok(finish(material, positions, provenance))
 }

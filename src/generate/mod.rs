@@ -7,19 +7,18 @@
 pub mod bam;
 pub mod compaction;
 pub mod lattice;
-pub mod phi_nc;
 pub mod rbd;
 pub mod relax;
 pub mod slice;
 mod spec_de;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use indicatif::ProgressBar;
 use nalgebra::Vector3;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 pub use bam::{
     BamParams, BamStats, CenterRef, Migration, RandomPick, Trajectory, bam, bam_with_stats,
@@ -32,7 +31,6 @@ pub use compaction::{
 pub use lattice::{
     CLOSE_PACKED_PHI, LatticeParams, Stacking, lattice, lattice_measuring_cuboid, lattice_phi,
 };
-pub use phi_nc::{PhiNcFile, run_phi_nc, run_phi_nc_with};
 pub use rbd::{RbdAmount, RbdParams, rbd, rbd_bulk_cuboid, rbd_with_progress};
 pub use relax::{OnMaxSteps, RelaxDamping, RelaxOutcome, RelaxParams, relax};
 pub use slice::{fragment_labels, largest_fragment, slice_cuboid, subset};
@@ -47,10 +45,6 @@ pub const MAX_PARTICLES: usize = 50_000_000;
 
 /// Fraction of R_c = √(5/3) R_g used as the central measuring sphere of an aggregate.
 pub const AGGREGATE_MEASURE_FRACTION: f64 = 0.5;
-
-pub(crate) fn software() -> String {
-    format!("dustcal {}", env!("CARGO_PKG_VERSION"))
-}
 
 /// Isotropic unit vector: cos θ uniform in [−1, 1], azimuth uniform in [0, 2π) (model.md §1.1).
 pub(crate) fn random_unit_vector(rng: &mut ChaCha8Rng) -> Vector3<f64> {
@@ -480,222 +474,4 @@ fn apply_slice(
     } else {
         sliced
     })
-}
-
-/// One point of the φ–n_c map.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SweepRow {
-    /// "bam", "lattice" or "rbd".
-    pub method: String,
-    /// e.g. "center/random-impact", "abc".
-    pub variant: String,
-    pub m1: f64,
-    pub m2: f64,
-    pub occupancy: f64,
-    pub grains: usize,
-    pub seed: u64,
-    /// Bulk φ (central sphere for BAM, inset cuboid for the lattice, slab for RBD).
-    pub phi: f64,
-    /// Mean n_c of the grains in the measuring region.
-    pub n_c_bulk: f64,
-    /// Mean n_c of the whole sample.
-    pub n_c_all: f64,
-    /// Shen et al. φ_c = N (r/R_c)³ (aggregates only; NaN otherwise).
-    pub phi_characteristic: f64,
-}
-
-/// What [`phi_nc_sweep`] maps out (the `[sweep]` table of a φ–n_c file, [`phi_nc`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SweepConfig {
-    pub bam_particles: usize,
-    pub migrations: Vec<Migration>,
-    pub trajectories: Vec<Trajectory>,
-    /// (m₁, m₂) pairs.
-    pub m_values: Vec<(f64, f64)>,
-    pub occupancies: Vec<f64>,
-    pub lattice_size_um: [f64; 3],
-    /// RBD footprint edge [µm] and grains (None: skip RBD).
-    pub rbd: Option<(f64, usize)>,
-    pub seeds: Vec<u64>,
-}
-
-impl Default for SweepConfig {
-    fn default() -> Self {
-        Self {
-            bam_particles: 20_000,
-            migrations: vec![Migration::Shortest, Migration::Random, Migration::Center],
-            trajectories: vec![Trajectory::RandomImpact, Trajectory::ThroughSeed],
-            m_values: vec![(0.0, 0.0), (0.5, 0.0), (1.0, 0.0), (1.0, 0.5), (1.0, 1.0)],
-            occupancies: vec![0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0],
-            lattice_size_um: [25.0, 25.0, 25.0],
-            rbd: Some((40.0, 20_000)),
-            seeds: vec![1],
-        }
-    }
-}
-
-/// Maps out the φ–n_c relation of every method ([P] Fig. 1); writes a CSV (with its
-/// sidecar, `docs/outputs.md`) atomically when `csv` is given. Rows come in a fixed order.
-pub fn phi_nc_sweep(
-    material: &Material,
-    config: &SweepConfig,
-    csv: Option<&Path>,
-    progress: Option<&ProgressBar>,
-) -> Result<Vec<SweepRow>, InputError> {
-    let mut rows = Vec::new();
-    let r = material.radius;
-    let total = config.seeds.len()
-        * (config.migrations.len() * config.trajectories.len() * config.m_values.len()
-            + config.occupancies.len()
-            + config.rbd.is_some() as usize);
-    if let Some(pb) = progress {
-        pb.set_length(total as u64);
-    }
-    for &seed in &config.seeds {
-        for &traj in &config.trajectories {
-            for &mig in &config.migrations {
-                for &(m1, m2) in &config.m_values {
-                    let p = BamParams {
-                        trajectory: traj,
-                        ..BamParams::new(config.bam_particles, mig, m1, m2)
-                    };
-                    let s = bam(material, &p, seed)?;
-                    let (phi, nc) =
-                        observe::aggregate_bulk(&s, material, AGGREGATE_MEASURE_FRACTION);
-                    let v = serde_json::to_value((mig, traj)).unwrap_or_default();
-                    rows.push(SweepRow {
-                        method: "bam".into(),
-                        variant: format!(
-                            "{}/{}",
-                            v[0].as_str().unwrap_or(""),
-                            v[1].as_str().unwrap_or("")
-                        ),
-                        m1,
-                        m2,
-                        occupancy: f64::NAN,
-                        grains: s.len(),
-                        seed,
-                        phi,
-                        n_c_bulk: nc.unwrap_or(f64::NAN),
-                        n_c_all: s.coordination_number(),
-                        phi_characteristic: observe::phi_characteristic(&s.positions, r),
-                    });
-                    if let Some(pb) = progress {
-                        pb.inc(1);
-                    }
-                }
-            }
-        }
-        for &occ in &config.occupancies {
-            let lp = LatticeParams {
-                size_um: config.lattice_size_um,
-                occupancy: occ,
-                stacking: Stacking::Abc,
-            };
-            let s = lattice(material, &lp, seed)?;
-            let inner = lattice_measuring_cuboid(material, &lp);
-            let (phi, nc) = match inner {
-                Some(c) => (
-                    observe::phi_in_cuboid(&s.positions, material, &c),
-                    observe::mean_coordination_in(&s, &c),
-                ),
-                None => (0.0, None),
-            };
-            rows.push(SweepRow {
-                method: "lattice".into(),
-                variant: "abc".into(),
-                m1: f64::NAN,
-                m2: f64::NAN,
-                occupancy: occ,
-                grains: s.len(),
-                seed,
-                phi,
-                n_c_bulk: nc.unwrap_or(f64::NAN),
-                n_c_all: s.coordination_number(),
-                phi_characteristic: f64::NAN,
-            });
-            if let Some(pb) = progress {
-                pb.inc(1);
-            }
-        }
-        if let Some((edge, n)) = config.rbd {
-            let s = rbd(
-                material,
-                &RbdParams {
-                    footprint_x_um: edge,
-                    footprint_z_um: edge,
-                    amount: RbdAmount::Particles(n),
-                    target_phi: None,
-                },
-                seed,
-            )?;
-            let slab = rbd_bulk_cuboid(&s, edge * CM_PER_UM, edge * CM_PER_UM);
-            let (phi, nc) = match slab {
-                Some(c) => (
-                    observe::phi_in_cuboid(&s.positions, material, &c),
-                    observe::mean_coordination_in(&s, &c),
-                ),
-                None => (0.0, None),
-            };
-            rows.push(SweepRow {
-                method: "rbd".into(),
-                variant: "floor".into(),
-                m1: f64::NAN,
-                m2: f64::NAN,
-                occupancy: f64::NAN,
-                grains: s.len(),
-                seed,
-                phi,
-                n_c_bulk: nc.unwrap_or(f64::NAN),
-                n_c_all: s.coordination_number(),
-                phi_characteristic: f64::NAN,
-            });
-            if let Some(pb) = progress {
-                pb.inc(1);
-            }
-        }
-    }
-    if let Some(path) = csv {
-        let mut t = dustcal_persist::Table::new(&[
-            "method",
-            "variant",
-            "m1",
-            "m2",
-            "occupancy",
-            "grains",
-            "seed",
-            "phi_bulk",
-            "n_c_bulk",
-            "n_c_all",
-            "phi_characteristic",
-        ]);
-        t.describe(format!(
-            "phi-n_c map of the sample generators; material {}, r = {} um",
-            material.params.name, material.params.radius_um
-        ));
-        t.describe("phi_bulk, n_c_bulk: filling factor and coordination number inside the measuring cuboid (2r inset); n_c_all: over every grain; phi_characteristic: N V_p over the volume of the characteristic radius (docs/generators.md); occupancy: lattice site occupancy (NaN for other methods)");
-        t.meta.insert(
-            "dustcal_version".into(),
-            serde_json::Value::from(env!("CARGO_PKG_VERSION")),
-        );
-        for w in &rows {
-            t.push(vec![
-                w.method.to_string(),
-                w.variant.clone(),
-                format!("{}", w.m1),
-                format!("{}", w.m2),
-                dustcal_persist::number(w.occupancy),
-                w.grains.to_string(),
-                w.seed.to_string(),
-                format!("{:.6}", w.phi),
-                format!("{:.6}", w.n_c_bulk),
-                format!("{:.6}", w.n_c_all),
-                format!("{:.6}", w.phi_characteristic),
-            ]);
-        }
-        t.write(path)
-            .map_err(|e| InputError::file(path, format!("cannot write the sweep CSV: {e}")))?;
-    }
-    Ok(rows)
 }

@@ -11,9 +11,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{check_count, check_positive, finish, progress_tick};
+use crate::engine::neighbors::HashGrid;
 use crate::error::InputError;
 use crate::material::{CM_PER_UM, Material};
-use crate::neighbors::HashGrid;
 use crate::observe::{self, Cuboid};
 use crate::sample::{Provenance, Sample};
 
@@ -236,7 +236,7 @@ pub fn rbd_with_progress(
             "phi_deposited": phi_deposited,
             "removed_by_thinning": removed,
         }),
-        software: super::software(),
+        software: Provenance::this_software(),
     };
     Ok(finish(material, positions, provenance))
 }

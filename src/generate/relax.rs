@@ -10,8 +10,8 @@
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 
-use crate::effects::Damping;
 use crate::engine::Simulation;
+use crate::engine::effects::Damping;
 use crate::error::{InputError, RunError};
 
 /// Default kinetic-energy threshold per grain, in units of F_c δ_c (≈ v_rms 0.008 cm/s

@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 
-use crate::neighbors::HashGrid;
+use crate::engine::neighbors::HashGrid;
 use crate::observe::Cuboid;
 use crate::sample::{ContactState, Sample};
 

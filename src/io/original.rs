@@ -339,7 +339,7 @@ pub fn import_original_bytes(
             generator: "import-v1_10".into(),
             seed: 0,
             params: serde_json::json!({"source": path.display().to_string(), "report": report}),
-            software: crate::generate::software(),
+            software: Provenance::this_software(),
         },
     };
     super::sample_file::check_sample(&sample, true).map_err(err)?;

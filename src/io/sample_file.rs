@@ -14,9 +14,9 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::engine::neighbors::HashGrid;
 use crate::error::InputError;
 use crate::material::{Material, MaterialParams};
-use crate::neighbors::HashGrid;
 use crate::sample::{ContactState, Provenance, Sample};
 use nalgebra::Vector3;
 

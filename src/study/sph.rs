@@ -149,7 +149,7 @@ pub fn run_all(
     let one_run = |rel: &PathBuf, run: &SphRun| -> anyhow::Result<()> {
         let dir = root.join(rel);
         let u = p.begin();
-        let one = crate::parallel::pool_of(1, "study.threads")?;
+        let one = crate::engine::parallel::pool_of(1, "study.threads")?;
         let what = match one.install(|| dustcal_sph::scenes::run(&run.scene, Some(&dir))) {
             Ok(res) => {
                 dustcal_sph::cli::write_run(&dir, &res, &run.scene)?;

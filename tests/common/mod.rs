@@ -274,7 +274,7 @@ pub fn run_and_stop(scene: &Scene, dir: &Path, resume: Resume, stop: u64, name: 
 pub fn bam_simulation(
     n: usize,
     seed: u64,
-    fx: dustcal::effects::Effects,
+    fx: dustcal::engine::effects::Effects,
 ) -> dustcal::engine::Simulation {
     let m = dustcal::material::Material::silicate();
     let spec: dustcal::generate::GeneratorSpec = toml::from_str(&format!(
@@ -296,7 +296,8 @@ pub fn glue_plate_below(sim: &mut dustcal::engine::Simulation) {
     let low = sim.pos.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
     let r = sim.material.radius;
     let at = nalgebra::Vector3::new(0.0, low - r, 0.0);
-    let mut plate = dustcal::walls::Wall::new("bottom", at, nalgebra::Vector3::y()).unwrap();
+    let mut plate =
+        dustcal::engine::walls::Wall::new("bottom", at, nalgebra::Vector3::y()).unwrap();
     plate.glue = true;
     sim.set_walls(vec![plate]).unwrap();
 }

@@ -10,7 +10,8 @@ pub mod nonlinear;
 
 use serde::{Deserialize, Serialize};
 
-use crate::data::{COL_PHI, COL_STRENGTH, PhiRange, StrengthTable};
+use crate::columns::{PHI, STRENGTH};
+use crate::data::{PhiRange, StrengthTable};
 use crate::error::{CalibrationError, CellError, Result};
 use crate::models::Model;
 
@@ -196,21 +197,12 @@ pub(crate) fn prepare(table: &StrengthTable, model: &Model, opts: &FitOptions) -
     let t = table.filter_phi(opts.phi_range)?;
     for p in &t.points {
         if let Some(problem) = model.domain_problem(p.phi, p.strength_pa) {
-            let column = if p.strength_pa <= 0.0 {
-                COL_STRENGTH
-            } else {
-                COL_PHI
-            };
+            let column = if p.strength_pa <= 0.0 { STRENGTH } else { PHI };
             return Err(CalibrationError::BadValue(Box::new(CellError {
                 file: t.source.clone(),
                 line: p.line,
                 column: column.into(),
-                value: if column == COL_PHI {
-                    p.phi
-                } else {
-                    p.strength_pa
-                }
-                .to_string(),
+                value: if column == PHI { p.phi } else { p.strength_pa }.to_string(),
                 problem,
                 fix: "drop the row, restrict the phi range, or choose another model".into(),
             })));

@@ -9,7 +9,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::effects::Effects;
+use crate::engine::effects::Effects;
 use crate::sample::ContactState;
 
 type V3 = Vector3<f64>;

@@ -3,7 +3,7 @@
 /// Integrates the twisting angle over one step: φ += Δt (Δω^n + ½Δt Δω̇^n)·n_c^{n+1}
 /// (model.md §3.4, the new normal on both ends: it turns by O(Δt) per step), written with
 /// the grains' rotation vectors of the step θ = Δt ω + ½Δt² ω̇
-/// ([`crate::contact::pointers::rotation_vector`]): φ += (θ_i − θ_j)·n_c.
+/// ([`crate::engine::contact::pointers::rotation_vector`]): φ += (θ_i − θ_j)·n_c.
 #[inline]
 pub fn advance_by(
     phi: f64,

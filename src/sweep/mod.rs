@@ -5,11 +5,14 @@
 //! aggregated into tables of mean, standard deviation and count per
 //! point. Format and choices: `docs/experiments.md`.
 
+pub mod phi_nc;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
+use dustcal_calibration::columns as col;
 use dustcal_persist::Table;
 use serde::Deserialize;
 use serde_json::Value;
@@ -682,7 +685,7 @@ pub fn run_sweeps(
         let unit = pb.begin();
         let dir = jobs[k].out.join(&r.dir);
         // Each run single-threaded: the engine's sums do not depend on the thread count.
-        let result = crate::parallel::pool_of(1, "sweep.threads")
+        let result = crate::engine::parallel::pool_of(1, "sweep.threads")
             .map_err(|e| e.to_string())
             .and_then(|p| {
                 p.install(
@@ -914,22 +917,7 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
     let cell = |v: f64| format!("{v}");
     // Per-run table.
     let mut per = table(
-        &[
-            "method",
-            "variant",
-            "phi_target",
-            "seed",
-            "phi",
-            "n_c",
-            "strength_Pa",
-            "peak_displacement_um",
-            "plate_spread_rel",
-            "rupture_at_plate",
-            "contacts_broken",
-            "dissipated_total_J",
-            "grains",
-            "dir",
-        ],
+        &col::RUNS_TABLE,
         "one row per finished run: phi = bulk filling factor (2r inset; final box φ for compression), n_c = initial coordination number, strength_Pa = the run's strength, rupture_at_plate = 1 when the rupture sat at a plate",
     );
     let skey = match kind {
@@ -991,17 +979,7 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
             }
         }
         let mut t = table(
-            &[
-                "method",
-                "variant",
-                "phi",
-                "phi_std",
-                "n_c",
-                "strength_Pa",
-                "strength_std_Pa",
-                "runs",
-                "sigma_sph_Pa",
-            ],
+            &col::COMPRESSION_TABLE,
             "Σ(φ): top-wall pressure along the loading curve resampled on the φ grid (φ = φ_box), mean over runs; *_std = sample standard deviation; sigma_sph_Pa = the SPH compressive law at that φ",
         );
         let mut rows: Vec<_> = groups.into_iter().collect();
@@ -1091,25 +1069,7 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
         ));
     }
     let units = "phi = bulk filling factor (2r inset), n_c = initial coordination number, strength_Pa = mean over runs of each run's peak, *_std = sample standard deviation, runs = count, plate_spread_rel = |top − bottom| / mean of the plate peaks, rupture_at_plate_runs = runs whose rupture sat at a plate";
-    let mut t = table(
-        &[
-            "method",
-            "variant",
-            "phi_target",
-            "phi",
-            "phi_std",
-            "n_c",
-            "n_c_std",
-            "strength_Pa",
-            "strength_std_Pa",
-            "runs",
-            "peak_displacement_um",
-            "peak_displacement_std_um",
-            "plate_spread_rel",
-            "rupture_at_plate_runs",
-        ],
-        units,
-    );
+    let mut t = table(&col::STRENGTH_TABLE, units);
     for r in &rows {
         t.push(vec![
             r.0.clone(),
@@ -1130,20 +1090,7 @@ fn write_tables(file: &SweepFile, runs: &[RunSpec], out: &Path) -> Result<Vec<Pa
     }
     write(&format!("{kind}.csv"), t)?;
     // Strength against the initial coordination number ([P] Fig. 7), sorted by n_c per method/variant.
-    let mut v = table(
-        &[
-            "method",
-            "variant",
-            "n_c",
-            "n_c_std",
-            "strength_Pa",
-            "strength_std_Pa",
-            "runs",
-            "phi",
-            "phi_std",
-        ],
-        units,
-    );
+    let mut v = table(&col::VS_NC_TABLE, units);
     let mut by_nc = rows.clone();
     by_nc.sort_by(|a, b| (&a.0, &a.1).cmp(&(&b.0, &b.1)).then(a.5.total_cmp(&b.5)));
     for r in &by_nc {

@@ -7,10 +7,10 @@
 
 use nalgebra::Vector3;
 
+use crate::engine::walls::{Wall, WallModifiers};
 use crate::error::InputError;
 use crate::material::Material;
 use crate::observe::centre_bounding_box;
-use crate::walls::{Wall, WallModifiers};
 
 type V3 = Vector3<f64>;
 

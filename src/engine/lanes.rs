@@ -1,4 +1,4 @@
-//! Four-lane `f64` arithmetic for the pair kernel's batch path ([`crate::kernel`]).
+//! Four-lane `f64` arithmetic for the pair kernel's batch path ([`crate::engine::kernel`]).
 //!
 //! Each operation is the scalar IEEE 754 operation applied lane by lane, so a lane gives
 //! exactly the bits the scalar code gives for the same expression written in the same

@@ -9,22 +9,20 @@
 //! thread count nor the Verlet skin.
 //!
 //! Without the ledger, pairs are evaluated four at a time (`pair_batch`, on the lane
-//! types of [`crate::lanes`]); a lane that makes, breaks or limits a contact goes to the
+//! types of [`crate::engine::lanes`]); a lane that makes, breaks or limits a contact goes to the
 //! scalar path (`pair_scalar`), and the sums are still taken pair by pair. Both paths
 //! do the same operations in the same order, so they give the same bits
 //! (`tests/kernel_lanes.rs`).
 
-use std::sync::atomic::{AtomicBool, Ordering};
-
 use nalgebra::{Matrix3, Vector3};
 
-use crate::contact::pointers::GrainRotation;
-use crate::contact::{jkr, pointers, rolling, sliding, twisting};
-use crate::effects::{Effects, Glue, GlueReference, Spring};
-use crate::lanes::{F4, M4, V4};
-use crate::ledger::Tally;
+use crate::engine::contact::pointers::GrainRotation;
+use crate::engine::contact::{jkr, pointers, rolling, sliding, twisting};
+use crate::engine::effects::{Effects, Glue, GlueReference, Spring};
+use crate::engine::lanes::{F4, M4, V4};
+use crate::engine::ledger::Tally;
+use crate::engine::prefetch::prefetch;
 use crate::material::JkrConstants;
-use crate::prefetch::prefetch;
 
 type V3 = Vector3<f64>;
 
@@ -100,6 +98,7 @@ pub struct Ctx<'a> {
     pub glue: Option<Glue>,
     /// (point, inward normal) of the glue plates.
     pub glue_planes: &'a [(V3, V3)],
+    pub options: KernelOptions,
 }
 
 impl Ctx<'_> {
@@ -164,38 +163,45 @@ fn spring_energy<const R: u8, const S: u8>(c: &Ctx, n1: &V3, n2: &V3, n: &V3) ->
     u
 }
 
-/// When set, the pair kernel runs its baseline (SSE2) build even where AVX2 exists
-/// (for the test that both builds give the same bits).
-static BASELINE_ONLY: AtomicBool = AtomicBool::new(false);
-
-/// Forces the baseline build of the pair kernel (`true`) or lets it pick by CPU.
-pub fn force_baseline_kernel(on: bool) {
-    BASELINE_ONLY.store(on, Ordering::Relaxed);
+/// How the pair kernel runs; every choice gives the same bits (the tests that say so
+/// switch them, and `examples/step_profile.rs` times them). A field of the simulation
+/// ([`crate::engine::Simulation::kernel`]), set by its caller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KernelOptions {
+    /// Pairs go four at a time through the lane path where it applies (`false`: every
+    /// pair takes the scalar path).
+    pub lanes: bool,
+    /// Grain j's position and rotation are asked for ahead of its pair
+    /// ([`crate::engine::prefetch`]).
+    pub prefetch: bool,
+    /// Which instruction-set build of the pair kernel runs.
+    pub isa: Isa,
 }
 
-/// When set, every pair takes the scalar path (for the test that the four-lane batch
-/// path gives the same bits).
-static SCALAR_ONLY: AtomicBool = AtomicBool::new(false);
+impl Default for KernelOptions {
+    fn default() -> Self {
+        Self {
+            lanes: true,
+            prefetch: true,
+            isa: Isa::Detect,
+        }
+    }
+}
 
-/// Set by [`prefetch_j_grains`]`(false)`.
-static PREFETCH_OFF: AtomicBool = AtomicBool::new(false);
+/// Instruction-set build of the pair kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Isa {
+    /// AVX2 where the CPU has it, else the baseline.
+    #[default]
+    Detect,
+    /// The baseline (SSE2) build everywhere.
+    Baseline,
+}
 
 /// How many pairs ahead of the one being evaluated grain j's data is asked for: at
 /// 200,000 grains on one thread, 16 and 32 gave +8–16 % (two windows), 64 less
 /// (`docs/performance.md`, "Grain j asked for ahead of its pair").
 const PREFETCH_PAIRS: usize = 16;
-
-/// Whether the pair kernel asks for grain j's position and rotation ahead of its pair
-/// ([`crate::prefetch`]; on by default). The results are the same either way; for the
-/// tests that check so, and for timing it.
-pub fn prefetch_j_grains(on: bool) {
-    PREFETCH_OFF.store(!on, Ordering::Relaxed);
-}
-
-/// Forces the scalar path for every pair (`true`) or lets the kernel batch four pairs.
-pub fn force_scalar_pairs(on: bool) {
-    SCALAR_ONLY.store(on, Ordering::Relaxed);
-}
 
 /// [`pair_chunk`], compiled a second time with AVX2 and run where the CPU has it. The
 /// arithmetic is the same IEEE 754 operations in the same order (Rust never fuses a
@@ -208,7 +214,7 @@ pub fn pair_chunk_dispatch<const R: u8, const S: u8, const T: u8, const D: bool,
     ch: PairChunk,
 ) -> Tally {
     #[cfg(target_arch = "x86_64")]
-    if !BASELINE_ONLY.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2") {
+    if c.options.isa == Isa::Detect && std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: `pair_chunk_avx2` only requires the CPU to support AVX and AVX2, which
         // was checked at run time on the line above; it has no other precondition.
         return unsafe { pair_chunk_avx2::<R, S, T, D, L>(c, ch) };
@@ -283,14 +289,10 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
     // Pairs go four at a time through the lane path where it applies (no ledger: its
     // tallies stay scalar); the lanes it cannot finish, and the last n mod 4 pairs,
     // take the scalar path. Both give the same bits.
-    let lanes = !L && !SCALAR_ONLY.load(Ordering::Relaxed);
+    let lanes = !L && c.options.lanes;
     // Grain j's position and rotation are asked for PREFETCH_PAIRS pairs ahead (the next
     // pair to ask for is `pf`; none when switched off).
-    let mut pf = if PREFETCH_OFF.load(Ordering::Relaxed) {
-        n
-    } else {
-        0
-    };
+    let mut pf = if !c.options.prefetch { n } else { 0 };
     let mut k = 0;
     while k < n {
         let batch = (lanes && k + 4 <= n).then(|| pair_batch::<R, S, T, D>(c, &ch, k));

@@ -1,7 +1,7 @@
 //! JKR normal interaction (Johnson, Kendall & Roberts 1971; Dominik & Tielens 1997;
 //! Wada et al. 2007): contact radius from overlap, force and potential.
 
-use crate::lanes::{F4, M4};
+use crate::engine::lanes::{F4, M4};
 use crate::material::JkrConstants;
 
 /// Maximum Newton iterations of the a(δ) solve (a guard: from the table seed one or two

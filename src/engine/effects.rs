@@ -2,7 +2,7 @@
 //! for exactly that set (docs/engine.md "Effects a scene calls for").
 //!
 //! The tangential springs, normal damping and the energy ledger are compile-time
-//! parameters of the pair and wall kernels ([`crate::kernel`]): one `match` per step
+//! parameters of the pair and wall kernels ([`crate::engine::kernel`]): one `match` per step
 //! picks the monomorphised kernel, so a disabled one has no code in the inner loop,
 //! no per-contact state (its arrays have length zero) and no diagnostics. Glue is a
 //! run-time branch per pair (`Option<Glue>`, read by every pair; κ = 1 without it) and
@@ -151,6 +151,12 @@ impl Default for Effects {
 }
 
 impl Effects {
+    /// The glue of a plate test: `[effects.glue]` if the scene sets it, else the paper's
+    /// (κ_max = 2 over 8 r; [P] §4.1).
+    pub fn plate_glue(&self) -> Glue {
+        self.glue.unwrap_or_default()
+    }
+
     /// Nothing but JKR.
     pub fn none() -> Self {
         Self {

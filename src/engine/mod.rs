@@ -7,24 +7,37 @@
 //! forces at x^{n+1}; grains gather their contacts' results in a fixed order;
 //! corrector v^{n+1} = v^n + ½Δt (F^n + F^{n+1})/m (same for ω with I).
 //!
-//! On two or more threads a step without a rebuild runs as one team ([`crate::team`]):
+//! On two or more threads a step without a rebuild runs as one team ([`crate::engine::team`]):
 //! the same passes, separated by barriers instead of three parallel regions.
+
+pub mod box_walls;
+pub mod contact;
+pub mod effects;
+pub mod kernel;
+pub mod lanes;
+pub mod ledger;
+pub mod neighbors;
+pub mod parallel;
+pub mod prefetch;
+pub mod team;
+pub mod verlet_list;
+pub mod walls;
 
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::contact::pointers::{self, GrainRotation};
-use crate::contacts::{Layout, PairList, WallList};
-use crate::effects::{Damping, DampingStart, Effects};
+use crate::engine::contact::pointers::{self, GrainRotation};
+use crate::engine::effects::{Damping, DampingStart, Effects};
+use crate::engine::kernel::{Ctx, KernelOptions, KernelVisitor, PairChunk, WallChunk, WallView};
+use crate::engine::ledger::{Ledger, Tally};
+use crate::engine::neighbors::HashGrid;
+use crate::engine::team::{Claims, Shared, SpinBarrier};
+use crate::engine::verlet_list::{Layout, PairList, WallList};
+use crate::engine::walls::Wall;
 use crate::error::{InputError, RunError};
-use crate::kernel::{self, Ctx, KernelVisitor, PairChunk, WallChunk, WallView};
-use crate::ledger::{Ledger, Tally};
 use crate::material::Material;
-use crate::neighbors::HashGrid;
 use crate::sample::Sample;
-use crate::team::{self, Claims, Shared, SpinBarrier};
-use crate::walls::Wall;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -43,11 +56,11 @@ pub const DEFAULT_SKIN_RADII: f64 = 0.1;
 const SUM_CHUNK: usize = 2048;
 
 /// Grains per parallel work item of the per-grain passes (predictor, gather): the pair
-/// kernel's chunks ([`crate::contacts::grains_per_chunk`]). Each grain is updated on its
+/// kernel's chunks ([`crate::engine::verlet_list::grains_per_chunk`]). Each grain is updated on its
 /// own there, so this chunking changes no result; only [`det_sum`] sums across grains,
 /// with its own fixed chunk.
 fn grain_chunk(grains: usize) -> usize {
-    crate::contacts::grains_per_chunk(grains)
+    crate::engine::verlet_list::grains_per_chunk(grains)
 }
 
 /// The shortest contact spring period, which bounds Δt (docs/model.md §5.2 takes the
@@ -121,6 +134,7 @@ fn step_ctx<'c>(
     pos: &'c [V3],
     rot: &'c [GrainRotation],
     planes: &'c [(V3, V3)],
+    options: KernelOptions,
 ) -> Ctx<'c> {
     Ctx {
         pos,
@@ -158,6 +172,7 @@ fn step_ctx<'c>(
         damp_start_zero: fx.damping_start == DampingStart::Zero,
         glue: fx.glue,
         glue_planes: planes,
+        options,
     }
 }
 
@@ -367,7 +382,7 @@ enum TeamStep {
 }
 
 /// A step's predictor, pair and wall kernels, gather and corrector as one team
-/// ([`crate::team`]): the same chunks with the same arithmetic as the rayon passes
+/// ([`crate::engine::team`]): the same chunks with the same arithmetic as the rayon passes
 /// ([`Simulation::predict`], [`PairPass`], [`WallPass`], [`Simulation::gather`]), in three
 /// phases separated by barriers.
 ///
@@ -438,9 +453,11 @@ impl KernelVisitor for TeamPass<'_> {
                 wall_list,
                 ref_pos,
                 layout,
+                kernel: options,
                 ..
             } = sim;
             let (dt, torques, with_rot) = (*dt, layout.torques, layout.pointers);
+            let options = *options;
             let (inv_m, inv_i) = (1.0 / material.mass, 1.0 / material.moment_of_inertia);
             let (force, torque, kin, ref_pos): (&[V3], &[V3], &[bool], &[V3]) =
                 (force, torque, kinematic, ref_pos);
@@ -549,7 +566,7 @@ impl KernelVisitor for TeamPass<'_> {
                 {
                     // SAFETY: `pos` and `rot` are written only in phase A.
                     let (all_pos, all_rot) = unsafe { (pos.all(), rot.all()) };
-                    let ctx = step_ctx(material, effects, dt, all_pos, all_rot, &planes);
+                    let ctx = step_ctx(material, effects, dt, all_pos, all_rot, &planes, options);
                     if t == 0 && has_walls {
                         // SAFETY: the wall list is member 0's alone in this phase.
                         let chunk = unsafe {
@@ -727,6 +744,10 @@ pub struct Simulation {
     pub velocity_damping: Option<f64>,
     external_power: f64,
     pub last_tally: Tally,
+    /// How the pair kernel runs (same bits every way); a run-time choice of the caller,
+    /// not part of a checkpoint.
+    #[serde(skip)]
+    pub kernel: KernelOptions,
 }
 
 impl Simulation {
@@ -836,6 +857,7 @@ impl Simulation {
             velocity_damping: None,
             external_power: 0.0,
             last_tally: Tally::default(),
+            kernel: KernelOptions::default(),
             material,
             effects,
         };
@@ -1102,7 +1124,10 @@ impl Simulation {
 
     /// Switches the glue near the plates flagged `glue` on or off (the contact layout does
     /// not change).
-    pub fn set_glue(&mut self, glue: Option<crate::effects::Glue>) -> Result<(), InputError> {
+    pub fn set_glue(
+        &mut self,
+        glue: Option<crate::engine::effects::Glue>,
+    ) -> Result<(), InputError> {
         if let Some(g) = &glue {
             g.validate()?;
         }
@@ -1269,7 +1294,15 @@ impl Simulation {
             self.rot.clear();
             self.rot.resize(self.pos.len(), GrainRotation::NONE);
         }
-        let ctx = step_ctx(m, &self.effects, self.dt, &self.pos, &self.rot, &planes);
+        let ctx = step_ctx(
+            m,
+            &self.effects,
+            self.dt,
+            &self.pos,
+            &self.rot,
+            &planes,
+            self.kernel,
+        );
         let tally = kernel::dispatch(
             &self.effects,
             PairPass {

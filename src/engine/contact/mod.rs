@@ -1,5 +1,5 @@
 //! Pair and wall contact sub-models, each a set of pure functions unit-tested against
-//! closed forms, composed by the force kernels in [`crate::kernel`].
+//! closed forms, composed by the force kernels in [`crate::engine::kernel`].
 
 pub mod jkr;
 pub mod pointers;
