@@ -105,6 +105,7 @@ const SOURCES: &[&str] = &[
     include_str!("engine/box_walls.rs"),
     include_str!("experiment/compression.rs"),
     include_str!("experiment/plates.rs"),
+    include_str!("experiment/precompact.rs"),
     include_str!("experiment/shear.rs"),
     include_str!("experiment/strength.rs"),
     include_str!("experiment/tensile.rs"),

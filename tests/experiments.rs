@@ -357,3 +357,45 @@ push = {{ distance_radii = {push}, speed_cm_s = 1.0 }}
         lost(&deep)
     );
 }
+
+/// A precompaction whose target the box cannot reach before it is 4 r thin stops with an
+/// error naming the key, instead of going on with a cake short of its target φ (the 12-grain
+/// cake reaches φ_box = 0.35 at a height of 4 r); a
+/// reachable target is reached (φ_box within one check interval of it).
+#[test]
+fn precompaction_reaches_its_target_or_names_it() {
+    let text = |target: f64| {
+        format!(
+            r#"
+[scene]
+name = "precompact-target"
+seed = 3
+[sample]
+method = "rbd"
+footprint_x_um = 8.0
+footprint_z_um = 8.0
+height_um = 8.0
+[experiment]
+kind = "tensile"
+pull_speed_cm_s = 20.0
+pull_distance_um = 0.02
+pull_ramp_um = 0.0
+push = {{ distance_radii = 0.01, speed_cm_s = 2.0 }}
+precompact = {{ target_phi = {target}, wall_speed_cm_s = 100.0 }}
+"#
+        )
+    };
+    let scene = Scene::parse(&text(0.4), std::path::Path::new("unreachable")).unwrap();
+    let err = dustcal::run::run_scene(&scene, &out_dir("precompact-unreachable"), true)
+        .expect_err("φ_box = 0.4 is beyond this cake squeezed to a height of 4 r (0.35)");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("experiment.precompact.target_phi") && msg.contains("thinner than 4 r"),
+        "{msg}"
+    );
+    let s = run(&text(0.2), "precompact-reachable");
+    let start = s.get_f64("precompact_phi_box_start").unwrap();
+    let reached = s.get_f64("precompact_phi_box_reached").unwrap();
+    assert!(start < 0.15, "the cake starts at φ_box = {start}");
+    assert!((0.2..0.21).contains(&reached), "φ_box reached {reached}");
+}

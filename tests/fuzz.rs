@@ -297,7 +297,7 @@ fn drive_sph_scene(bytes: &[u8]) {
     let Ok(text) = std::str::from_utf8(bytes) else {
         return;
     };
-    let Ok(scene) = dustcal_sph::scene::Scene::parse(text, "fuzz.toml") else {
+    let Ok(scene) = dustcal_sph::scene_file::Scene::parse(text, "fuzz.toml") else {
         return;
     };
     let _ = scene.validate();
@@ -482,7 +482,7 @@ fn the_unmutated_inputs_are_valid() {
         dustcal::scene::Scene::parse(t, Path::new("x.toml")).unwrap();
     }
     for t in SPH_SCENES {
-        dustcal_sph::scene::Scene::parse(t, "x.toml").unwrap();
+        dustcal_sph::scene_file::Scene::parse(t, "x.toml").unwrap();
     }
     let good = sample_file::encode(&sample());
     sample_file::decode(&good, Path::new("x.dcs"), &Default::default()).unwrap();

@@ -29,7 +29,7 @@ use criterion::{Criterion, SamplingMode, Throughput, criterion_group};
 use dustcal_sph::kernel::CubicSpline;
 use dustcal_sph::neighbors::NeighborList;
 use dustcal_sph::rhs::{Deriv, rhs};
-use dustcal_sph::scene::Scene;
+use dustcal_sph::scene_file::Scene;
 use dustcal_sph::sim::{Particles, Sim, Wall};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};

@@ -23,7 +23,7 @@ use serde_json::Value;
 
 use crate::error::SphError;
 use crate::neighbors::Periodic;
-use crate::scene::Scene;
+use crate::scene_file::Scene;
 use crate::sim::{Particles, Sim, Wall};
 
 /// File name of a run's checkpoint inside its output directory.
@@ -47,8 +47,8 @@ const SOURCES: &[&str] = &[
     include_str!("constitutive.rs"),
     include_str!("diagnostics.rs"),
     include_str!("output.rs"),
-    include_str!("scene.rs"),
-    include_str!("scenes.rs"),
+    include_str!("scene_file.rs"),
+    include_str!("runners.rs"),
     include_str!("../../calibration/src/laws.rs"),
     include_str!("../../calibration/src/interp.rs"),
     include_str!("../../calibration/src/table.rs"),

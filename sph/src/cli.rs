@@ -9,8 +9,8 @@ use crate::checkpoint::{self, Checkpointer, Policy};
 use crate::error::SphError;
 use crate::material::ShearModel;
 use crate::output::write_atomic;
-use crate::scene::Scene;
-use crate::scenes::{RunResult, run, run_with};
+use crate::runners::{RunResult, run, run_with};
+use crate::scene_file::Scene;
 use anyhow::{Context, bail};
 use dustcal_persist::RunLock;
 use serde_json::{Map, Value};
@@ -275,7 +275,7 @@ pub fn run_scene_with(args: SphArgs, interrupted: fn() -> bool) -> anyhow::Resul
 
 /// The filling factor a scene starts from (the K0-versus-Σ check is made there).
 pub fn initial_phi(sc: &Scene) -> f64 {
-    use crate::scene::SceneKind::*;
+    use crate::scene_file::SceneKind::*;
     match sc.kind {
         DieCompaction => sc.die.clone().unwrap_or_default().phi0,
         UnconfinedCompression => sc.unconfined.clone().unwrap_or_default().phi,

@@ -15,5 +15,5 @@ pub mod checkpoint;
 pub mod cli;
 pub mod diagnostics;
 pub mod output;
-pub mod scene;
-pub mod scenes;
+pub mod runners;
+pub mod scene_file;

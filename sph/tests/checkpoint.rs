@@ -17,8 +17,8 @@ use dustcal_sph::material::{
     KMode, Material, ShearModel, SironoParams, StrengthModel, StrengthSource,
 };
 use dustcal_sph::neighbors::Periodic;
-use dustcal_sph::scene::Scene;
-use dustcal_sph::scenes::{RunResult, lattice, run, run_with};
+use dustcal_sph::runners::{RunResult, lattice, run, run_with};
+use dustcal_sph::scene_file::Scene;
 use dustcal_sph::sim::{Effects, Numerics, Particles, Sim, Wall};
 use nalgebra::Vector3;
 use serde_json::Value;

@@ -27,8 +27,8 @@ use std::path::{Path, PathBuf};
 
 use dustcal_sph::error::SphError;
 use dustcal_sph::material::{MaterialTable, ShearModel, StrengthModel, StrengthSource};
-use dustcal_sph::scene::Scene;
-use dustcal_sph::scenes::run;
+use dustcal_sph::runners::run;
+use dustcal_sph::scene_file::Scene;
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 use proptest::test_runner::{RngAlgorithm, TestRng, TestRunner};

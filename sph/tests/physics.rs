@@ -5,8 +5,8 @@ use dustcal_sph::diagnostics as dg;
 use dustcal_sph::kernel::{CubicSpline, Kernel};
 use dustcal_sph::material::{History, Material};
 use dustcal_sph::neighbors::{NeighborList, Periodic};
-use dustcal_sph::scene::Scene;
-use dustcal_sph::scenes::{lattice, run};
+use dustcal_sph::runners::{lattice, run};
+use dustcal_sph::scene_file::Scene;
 use dustcal_sph::sim::{Effects, Numerics, Particles, Sim};
 use nalgebra::{Matrix3, Vector3};
 

@@ -10,8 +10,8 @@ use dustcal_sph::material::{
 };
 use dustcal_sph::neighbors::Periodic;
 use dustcal_sph::output::Series;
-use dustcal_sph::scene::Scene;
-use dustcal_sph::scenes::{lattice, run};
+use dustcal_sph::runners::{lattice, run};
+use dustcal_sph::scene_file::Scene;
 use dustcal_sph::sim::{Effects, Numerics, Particles, Sim};
 use nalgebra::{Matrix3, Vector3};
 

@@ -13,8 +13,8 @@ use base64::Engine as _;
 use dustcal_sph::SphError;
 use dustcal_sph::checkpoint::{Checkpointer, FILE_NAME, Policy, scene_identity};
 use dustcal_sph::output::Series;
-use dustcal_sph::scene::Scene;
-use dustcal_sph::scenes::{RunResult, run, run_with};
+use dustcal_sph::runners::{RunResult, run, run_with};
+use dustcal_sph::scene_file::Scene;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("dustcal-sph-snap-{}-{name}", std::process::id()));

@@ -10,7 +10,7 @@ use anyhow::{Context, bail};
 use dustcal_report::manifest::SphRecord;
 use dustcal_sph::cli::{initial_phi, write_run};
 use dustcal_sph::material::{MaterialTable, ShearModel, table_coverage};
-use dustcal_sph::scene::Scene;
+use dustcal_sph::scene_file::Scene;
 use serde_json::Value;
 
 use super::profile::{SphScene, SphStage};
@@ -179,7 +179,7 @@ impl Plan {
                 n => n,
             };
             let res = crate::engine::parallel::pool_of(threads, "sph.threads")?
-                .install(|| dustcal_sph::scenes::run(&sc, Some(&dir)))
+                .install(|| dustcal_sph::runners::run(&sc, Some(&dir)))
                 .with_context(|| format!("sph scene {name}, {src}, model {m}"))?;
             write_run(&dir, &res, &sc)?;
             dustcal_persist::write_atomic(

@@ -573,7 +573,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
             phi = twisting::limit(phi, c.phi_twist);
         }
         ch.twist[k] = phi;
-        let tt = -c.k_twist * phi * n;
+        let tt = twisting::torque(c.k_twist, phi, &n);
         ti += tt;
         tj -= tt;
         if L {
@@ -660,7 +660,7 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     let n = dv.scale(1.0 / dist);
     let delta = 2.0 * c.radius - dist;
     // JKR normal force (Wada et al. 2007 Eq. 3) with m_n and the glue factor κ.
-    let (s_a, jkr_scalar) = jkr::solve4(&c.pair, delta);
+    let (s_a, jkr_scalar, _) = jkr::solve_lanes(&c.pair, delta);
     regular = regular & !jkr_scalar;
     let a = c.pair.a0 * s_a * s_a;
     let kappa = if c.glue.is_some() {
@@ -671,7 +671,7 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
         F4::splat(1.0)
     };
     let scale = kappa * c.normal_modifier;
-    let mut fn_ = scale * jkr::force_s4(&c.pair, s_a);
+    let mut fn_ = scale * jkr::force_s(&c.pair, s_a);
     if D {
         // F += c a v_n, v_n from the backward difference of δ (model.md §2).
         let stored = F4(std::array::from_fn(|l| ch.stored[k0 + l]));
@@ -700,9 +700,7 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
         let mut z = V4::ZERO;
         let mut dn_n = F4::ZERO;
         if S > 0 {
-            let dn = n1 - n2;
-            dn_n = dn.dot(&n);
-            z = dn - n.scale(dn_n);
+            (z, dn_n) = sliding::zeta(&n1, &n2, &n);
             if S == 2 {
                 let r2 = c.radius * c.radius;
                 regular = regular & !(r2 * z.norm_squared()).gt(F4::splat(c.xi_slide * c.xi_slide));
@@ -714,16 +712,14 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
             regular = regular & roll2.le(F4::splat(c.xi_roll * c.xi_roll));
         }
         if S > 0 {
-            // sliding::force_torque_from
-            let kr2 = c.k_slide * c.radius * c.radius;
-            f = f + z.scale(kr2 * dn_n / dist);
-            ti = ti + n1.cross(&z).scale(F4::splat(-kr2));
-            tj = tj + n2.cross(&z).scale(F4::splat(kr2));
+            let (fs, tsi, tsj) =
+                sliding::force_torque_from(c.k_slide, c.radius, &n1, &n2, &z, dn_n, dist);
+            f = f + fs;
+            ti = ti + tsi;
+            tj = tj + tsj;
         }
         if R > 0 {
-            // rolling::torque
-            let rr = c.pair.reduced_radius;
-            let tr = n1.cross(&n2).scale(F4::splat(-c.k_roll * rr * rr));
+            let tr = rolling::torque(c.k_roll, c.pair.reduced_radius, &n1, &n2);
             ti = ti + tr;
             tj = tj - tr;
         }
@@ -731,12 +727,13 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     let mut phi = F4::ZERO;
     if T > 0 {
         let twist = F4(std::array::from_fn(|l| ch.twist[k0 + l]));
-        let dtheta = V4::gather(|l| c.rot[gi[l]].theta) - V4::gather(|l| c.rot[gj[l]].theta);
-        phi = twist + dtheta.dot(&n);
+        let theta_i = V4::gather(|l| c.rot[gi[l]].theta);
+        let theta_j = V4::gather(|l| c.rot[gj[l]].theta);
+        phi = twisting::advance_by(twist, &theta_i, &theta_j, &n);
         if T == 2 {
             phi = F4(phi.0.map(|p| twisting::limit(p, c.phi_twist)));
         }
-        let tt = n.scale(-c.k_twist * phi);
+        let tt = twisting::torque(c.k_twist, phi, &n);
         ti = ti + tt;
         tj = tj - tt;
     }
@@ -951,7 +948,7 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
                 phi = twisting::limit(phi, c.phi_twist);
             }
             ch.twist[k] = phi;
-            tq += -k_t * phi * nw;
+            tq += twisting::torque(k_t, phi, &nw);
             if L {
                 t.u_twist += twisting::potential(k_t, phi);
             }

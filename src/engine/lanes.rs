@@ -5,6 +5,11 @@
 //! order. The types are plain arrays: inside a function compiled for AVX2 the compiler
 //! turns each operation into one 256-bit instruction (four pairs at once), in the
 //! baseline build into two 128-bit ones; no `unsafe` is involved.
+//!
+//! [`Real`] and [`Vector`] name what the contact arithmetic needs of a number and a
+//! 3-vector; `f64` with nalgebra's `Vector3<f64>` (one pair) and [`F4`] with [`V4`] (four
+//! pairs) implement them. A sub-model written once over them gives the scalar path and the
+//! lane path of the pair kernel the same bits.
 
 use std::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
 
@@ -258,6 +263,208 @@ impl Sub for V4 {
             y: self.y - o.y,
             z: self.z - o.z,
         }
+    }
+}
+
+/// A number of the contact arithmetic: one pair's `f64` or four pairs' [`F4`]. Every
+/// operation is the IEEE 754 one, lane by lane. Literals enter through [`Real::lit`] on the
+/// right of an operator or through the `f64` operators (`x * 2.0`): products and sums are
+/// commutative bit for bit, so `x * c` gives the bits of `c * x`.
+pub trait Real:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + Add<f64, Output = Self>
+    + Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+{
+    /// Lane flags: `bool` for one lane, [`M4`] for four.
+    type Mask: Copy
+        + BitAnd<Output = Self::Mask>
+        + BitOr<Output = Self::Mask>
+        + Not<Output = Self::Mask>;
+    /// Every lane `x`.
+    fn lit(x: f64) -> Self;
+    /// No lane set.
+    fn none() -> Self::Mask;
+    fn sqrt(self) -> Self;
+    /// Lane-wise [`f64::max`].
+    fn max(self, o: Self) -> Self;
+    fn abs(self) -> Self;
+    fn le(self, o: Self) -> Self::Mask;
+    fn lt(self, o: Self) -> Self::Mask;
+    /// `a` where `m` is set, else `b` (bit for bit).
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    /// Whether every lane of `m` is set.
+    fn all(m: Self::Mask) -> bool;
+    /// Linear interpolation in `table` at fractional index `pos` ≥ 0 for the lanes with
+    /// `pos < nodes` (the flag); the others get 0. Lane by lane, the bits of
+    /// `table[k] + f (table[k + 1] − table[k])` with k = ⌊pos⌋, f = pos − k.
+    fn interpolate(pos: Self, table: &[f64], nodes: usize) -> (Self::Mask, Self);
+}
+
+impl Real for f64 {
+    type Mask = bool;
+    #[inline(always)]
+    fn lit(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn none() -> bool {
+        false
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        f64::max(self, o)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> bool {
+        self <= o
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> bool {
+        self < o
+    }
+    #[inline(always)]
+    fn select(m: bool, a: Self, b: Self) -> Self {
+        if m { a } else { b }
+    }
+    #[inline(always)]
+    fn all(m: bool) -> bool {
+        m
+    }
+    #[inline(always)]
+    fn interpolate(pos: Self, table: &[f64], nodes: usize) -> (bool, Self) {
+        if pos < nodes as f64 {
+            let k = pos as usize;
+            let f = pos - k as f64;
+            (true, table[k] + f * (table[k + 1] - table[k]))
+        } else {
+            (false, 0.0)
+        }
+    }
+}
+
+impl Real for F4 {
+    type Mask = M4;
+    #[inline(always)]
+    fn lit(x: f64) -> Self {
+        F4::splat(x)
+    }
+    #[inline(always)]
+    fn none() -> M4 {
+        M4::NONE
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        F4::sqrt(self)
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        F4::max(self, o)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        F4::abs(self)
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> M4 {
+        F4::le(self, o)
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> M4 {
+        F4::lt(self, o)
+    }
+    #[inline(always)]
+    fn select(m: M4, a: Self, b: Self) -> Self {
+        F4::select(m, a, b)
+    }
+    #[inline(always)]
+    fn all(m: M4) -> bool {
+        m.all()
+    }
+    #[inline(always)]
+    fn interpolate(pos: Self, table: &[f64], nodes: usize) -> (M4, Self) {
+        let in_table = pos.lt(F4::splat(nodes as f64));
+        // floor = the scalar's truncation `pos as usize` (pos ≥ 0), so `frac` has its bits.
+        let node = pos.floor();
+        let frac = pos - node;
+        let (mut lo, mut hi) = (F4::ZERO, F4::ZERO);
+        for l in 0..4 {
+            if in_table.lane(l) {
+                // 0 ≤ node < 2³²: adding 2⁵² puts the integer in the low mantissa bits.
+                let k = ((node.0[l] + 4_503_599_627_370_496.0).to_bits() & 0xffff_ffff) as usize;
+                (lo.0[l], hi.0[l]) = (table[k], table[k + 1]);
+            }
+        }
+        (
+            in_table,
+            F4::select(in_table, lo + frac * (hi - lo), F4::ZERO),
+        )
+    }
+}
+
+/// A 3-vector of the contact arithmetic: nalgebra's `Vector3<f64>` for one pair, [`V4`]
+/// for four (whose operations give nalgebra's bits).
+pub trait Vector: Copy + Add<Output = Self> + Sub<Output = Self> {
+    /// Its number type.
+    type Real: Real;
+    fn dot(&self, o: &Self) -> Self::Real;
+    fn cross(&self, o: &Self) -> Self;
+    /// The vector times `s` (component × s).
+    fn scale(&self, s: Self::Real) -> Self;
+    fn norm_squared(&self) -> Self::Real;
+}
+
+impl Vector for Vector3<f64> {
+    type Real = f64;
+    #[inline(always)]
+    fn dot(&self, o: &Self) -> f64 {
+        Vector3::dot(self, o)
+    }
+    #[inline(always)]
+    fn cross(&self, o: &Self) -> Self {
+        Vector3::cross(self, o)
+    }
+    #[inline(always)]
+    fn scale(&self, s: f64) -> Self {
+        self * s
+    }
+    #[inline(always)]
+    fn norm_squared(&self) -> f64 {
+        Vector3::norm_squared(self)
+    }
+}
+
+impl Vector for V4 {
+    type Real = F4;
+    #[inline(always)]
+    fn dot(&self, o: &Self) -> F4 {
+        V4::dot(self, o)
+    }
+    #[inline(always)]
+    fn cross(&self, o: &Self) -> Self {
+        V4::cross(self, o)
+    }
+    #[inline(always)]
+    fn scale(&self, s: F4) -> Self {
+        V4::scale(self, s)
+    }
+    #[inline(always)]
+    fn norm_squared(&self) -> F4 {
+        V4::norm_squared(self)
     }
 }
 

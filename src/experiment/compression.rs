@@ -1,7 +1,6 @@
 //! Compression test for Σ(φ) (Seizinger et al. 2012 procedure; model.md §7.4): the cake
 //! in a 6-wall box, only the top wall moving down at constant speed; Σ(φ) = top-wall
-//! pressure along the loading curve, φ = φ_box. Also static compaction of a sample to a
-//! target φ ([P] §3.1; model.md §6.4 uniaxial variant), used for SC cakes.
+//! pressure along the loading curve, φ = φ_box.
 
 use std::collections::BTreeMap;
 
@@ -14,7 +13,7 @@ use crate::engine::Simulation;
 use crate::engine::box_walls::{self, BOTTOM, TOP};
 use crate::engine::walls::WallModifiers;
 use crate::error::{InputError, RunError};
-use crate::output::{Series, Summary};
+use crate::output::Series;
 
 type V3 = Vector3<f64>;
 
@@ -103,70 +102,6 @@ impl CompressionParams {
     }
 }
 
-/// `[experiment.precompact]`: static compaction before a tensile or shear test.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Precompact {
-    /// φ_box to reach.
-    pub target_phi: f64,
-    pub wall_speed_cm_s: f64,
-    pub side_rolling: f64,
-    pub side_sliding: f64,
-    /// Steps with the walls held still at the target before they are removed.
-    pub hold_steps: u64,
-    pub gap_radii: f64,
-}
-
-impl Default for Precompact {
-    fn default() -> Self {
-        Self {
-            target_phi: 0.3,
-            wall_speed_cm_s: 1.0,
-            side_rolling: 0.001,
-            side_sliding: 0.001,
-            hold_steps: 0,
-            gap_radii: box_walls::DEFAULT_GAP_RADII,
-        }
-    }
-}
-
-impl Precompact {
-    pub fn validate(&self) -> Result<(), InputError> {
-        positive(
-            "experiment.precompact.wall_speed_cm_s",
-            self.wall_speed_cm_s,
-            "give the compaction speed in cm/s (paper: 1)",
-        )?;
-        if !(self.target_phi > 0.0 && self.target_phi < 0.74) {
-            return Err(InputError::invalid(
-                "experiment.precompact.target_phi",
-                "must lie in (0, 0.74)",
-            ));
-        }
-        Ok(())
-    }
-}
-
-/// What a compaction reached.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct CompactInfo {
-    pub phi_start: f64,
-    pub phi_reached: f64,
-    pub steps: u64,
-    pub pressure_pa: f64,
-    pub wall_seconds: f64,
-}
-
-impl CompactInfo {
-    pub fn record(&self, s: &mut Summary) {
-        s.set("precompact_phi_box_start", self.phi_start);
-        s.set("precompact_phi_box_reached", self.phi_reached);
-        s.set("precompact_steps", self.steps);
-        s.set("precompact_final_pressure_Pa", self.pressure_pa);
-        s.set("precompact_wall_seconds", self.wall_seconds);
-    }
-}
-
 /// One block of the loading curve.
 struct Block {
     phi: f64,
@@ -236,83 +171,6 @@ impl CompressPhase {
             sim.walls[TOP].velocity = V3::zeros();
         }
         Ok(block)
-    }
-}
-
-/// Static compaction (model.md §6.4, uniaxial) as resumable state: a fitted 6-wall box,
-/// the top wall moving down to `target_phi`, a hold, then the walls removed. The sample
-/// stays in the simulation.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub(crate) struct Compaction {
-    compress: CompressPhase,
-    hold: u64,
-    held: u64,
-    phi_start: f64,
-    /// φ_box and top pressure [Pa] of the last block.
-    last: (f64, f64),
-    wall_start: f64,
-    estimate: u64,
-}
-
-impl Compaction {
-    /// Fits the box and starts the top wall; `wall_seconds` = the run's wall clock [s].
-    pub(crate) fn start(
-        sim: &mut Simulation,
-        p: &Precompact,
-        wall_seconds: f64,
-    ) -> Result<Self, RunError> {
-        let side = WallModifiers {
-            compression: 1.0,
-            rolling: p.side_rolling,
-            sliding: p.side_sliding,
-            twisting: 1.0,
-        };
-        let bx = box_walls::fit_box(&sim.pos, &sim.material, p.gap_radii, true, side)?;
-        let phi_start = box_walls::phi_box(sim.len(), &sim.material, &bx.size);
-        let lateral = (bx.size.x, bx.size.z);
-        sim.set_walls(bx.walls)?;
-        let h_end = bx.size.y * phi_start / p.target_phi;
-        let estimate = ((bx.size.y - h_end).max(0.0) / (p.wall_speed_cm_s * sim.dt)) as u64;
-        Ok(Self {
-            compress: CompressPhase::start(sim, lateral, p.wall_speed_cm_s, p.target_phi, 100),
-            hold: p.hold_steps,
-            held: 0,
-            phi_start,
-            last: (phi_start, 0.0),
-            wall_start: wall_seconds,
-            estimate,
-        })
-    }
-
-    pub(crate) fn estimate(&self) -> u64 {
-        self.estimate.max(self.compress.steps) + self.hold
-    }
-
-    /// One step; when it was the last, removes the walls and hands back what was reached.
-    pub(crate) fn step(
-        &mut self,
-        sim: &mut Simulation,
-        wall_seconds: f64,
-    ) -> Result<Option<CompactInfo>, RunError> {
-        if !self.compress.done {
-            if let Some(b) = self.compress.step(sim)? {
-                self.last = (b.phi, b.top_pa);
-            }
-        } else {
-            sim.step()?;
-            self.held += 1;
-        }
-        if !(self.compress.done && self.held == self.hold) {
-            return Ok(None);
-        }
-        sim.set_walls(Vec::new())?;
-        Ok(Some(CompactInfo {
-            phi_start: self.phi_start,
-            phi_reached: self.last.0,
-            steps: self.compress.steps + self.hold,
-            pressure_pa: self.last.1,
-            wall_seconds: wall_seconds - self.wall_start,
-        }))
     }
 }
 

@@ -8,6 +8,7 @@ pub mod compression;
 pub(crate) mod free;
 pub(crate) mod pair_pulloff;
 pub(crate) mod plates;
+pub mod precompact;
 pub mod shear;
 pub mod strength;
 pub mod tensile;
@@ -27,7 +28,8 @@ use crate::material::CM_PER_UM;
 use crate::output::{Series, Summary};
 
 pub use bench::BenchParams;
-pub use compression::{CompressionParams, Precompact};
+pub use compression::CompressionParams;
+pub use precompact::Precompact;
 pub use shear::ShearParams;
 pub use strength::PlateChoice;
 pub use tensile::TensileParams;

@@ -6,7 +6,7 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use super::compression::{CompactInfo, Compaction};
+use super::precompact::{CompactInfo, Precompaction};
 use super::strength::Strength;
 use super::{Cx, Driver, Outcome, Precompact, Push, PushPhase, um};
 use crate::engine::Simulation;
@@ -102,7 +102,7 @@ pub(crate) fn record_strength(s: &mut Summary, kind: &str, end: &str, st: &Stren
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 enum Phase<M> {
-    Precompact(Compaction),
+    Precompact(Precompaction),
     Push { fit: Fitted, push: PushPhase },
     Main { start: PlateStart, main: Box<M> },
 }
@@ -132,7 +132,7 @@ impl<S: PlateSpec> PlateRun<S> {
     ) -> Result<Self, RunError> {
         sim.set_glue(None)?;
         let phase = match spec.precompact() {
-            Some(pc) => Phase::Precompact(Compaction::start(sim, pc, wall_seconds)?),
+            Some(pc) => Phase::Precompact(Precompaction::start(sim, pc, wall_seconds)?),
             None => Self::begin_push(&spec, sim)?,
         };
         Ok(Self {

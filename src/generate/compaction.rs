@@ -3,7 +3,7 @@
 //! above φ ≈ 0.45 expand once the walls are removed).
 //!
 //! Compaction: the base sample (an RBD cake by default) is put into a box of six plane
-//! walls fitted to it (`experiment::box_walls::fit_box`, wall plane = outermost grain
+//! walls fitted to it (`engine::box_walls::fit_box`, wall plane = outermost grain
 //! surface + gap). `uniaxial`: only the top wall moves down at the wall speed ([P] §3.1
 //! speaks of "the compacting wall" and of the compaction direction; `main_wall_compactor`
 //! and the CUDA tool do the same); `isotropic`: all six walls move inward
@@ -314,6 +314,16 @@ impl CompactionSpec {
         self.expansion.relax.validate("sample.expansion.relax")?;
         self.effects.validate()?;
         time_step(material, self.dt_fraction).map(|_| ())
+    }
+
+    /// How the box's walls move and stop.
+    pub fn drive(&self) -> WallDrive {
+        WallDrive {
+            mode: self.mode,
+            wall_speed_cm_s: self.wall_speed_cm_s,
+            measure: self.measure,
+            hold_steps: self.hold_steps,
+        }
     }
 
     fn modifiers(&self) -> WallModifiers {
@@ -853,16 +863,122 @@ struct Taken {
 }
 
 /// Phase of a compaction ([`Compactor`]).
+/// How the walls of a compaction box move and when they stop: what a static compaction
+/// needs besides the box itself. The sample generator's compaction (one leg per target)
+/// and the precompaction of a plate test (one leg) share it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WallDrive {
+    pub mode: CompactionMode,
+    /// Speed of the moving walls [cm s⁻¹].
+    pub wall_speed_cm_s: f64,
+    /// Which φ the stop test reads.
+    pub measure: PhiMeasure,
+    /// Steps with the walls at rest once φ reached the target.
+    pub hold_steps: u64,
+}
+
+impl WallDrive {
+    /// Sets the wall velocities of the box: at rest, or moving in at the wall speed
+    /// (uniaxial: the top wall along −y; isotropic: every wall along its inward normal).
+    pub fn set_motion(&self, sim: &mut Simulation, on: bool) {
+        let speed = self.wall_speed_cm_s;
+        for (k, w) in sim.walls.iter_mut().enumerate() {
+            w.velocity = match (on, self.mode) {
+                (false, _) => V3::zeros(),
+                (true, CompactionMode::Uniaxial) if k == TOP => V3::new(0.0, -speed, 0.0),
+                (true, CompactionMode::Uniaxial) => V3::zeros(),
+                (true, CompactionMode::Isotropic) => speed * w.normal,
+            };
+        }
+    }
+}
+
+/// One leg of a static compaction (docs/model.md §6.4): the walls of the box move in until
+/// φ (by the drive's measure, tested every [`CHECK_EVERY`] steps of the simulation) reaches
+/// the target, then rest for the drive's hold steps. Resumable state: a checkpoint between
+/// two [`CompactionLeg::advance`] calls continues bit for bit.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CompactionLeg {
+    target: f64,
+    /// φ of the stop measure when the target was reached, and the hold steps done.
+    held: Option<(f64, u64)>,
+}
+
+/// What one [`CompactionLeg::advance`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LegStep {
+    /// One time step, the walls moving or at rest.
+    Stepped,
+    /// The leg is over (no step done): φ by the drive's measure when the target was reached.
+    Reached(f64),
+    /// The box became thinner than 4 r before the target (no step done): φ there.
+    TooThin(f64),
+}
+
+impl CompactionLeg {
+    /// A leg to `target`; the caller has set the walls in motion ([`WallDrive::set_motion`]).
+    pub fn new(target: f64) -> Self {
+        Self { target, held: None }
+    }
+
+    pub fn target(&self) -> f64 {
+        self.target
+    }
+
+    /// One step of the leg (with the stop test before it), or its end.
+    pub fn advance(
+        &mut self,
+        sim: &mut Simulation,
+        drive: &WallDrive,
+        progress: Option<&ProgressBar>,
+    ) -> Result<LegStep, RunError> {
+        match &mut self.held {
+            None => {
+                // The box stops at 4 r along the directions the walls close (docs/model.md
+                // §6.4): the height (uniaxial) or every edge (isotropic).
+                let size = box_size(&sim.walls);
+                let closing = match drive.mode {
+                    CompactionMode::Uniaxial => size.y,
+                    CompactionMode::Isotropic => size.min(),
+                };
+                if closing < 4.0 * sim.material.radius {
+                    return Ok(LegStep::TooThin(phi_now(sim, &sim.material, drive.measure)));
+                }
+                if sim.steps.is_multiple_of(CHECK_EVERY) {
+                    let phi = phi_now(sim, &sim.material, drive.measure);
+                    if phi >= self.target {
+                        drive.set_motion(sim, false);
+                        self.held = Some((phi, 0));
+                        return self.advance(sim, drive, progress);
+                    }
+                    if let Some(pb) = progress
+                        && sim.steps.is_multiple_of(50 * CHECK_EVERY)
+                    {
+                        pb.set_position(sim.steps);
+                        pb.set_message(format!(
+                            "compaction: φ = {phi:.4} → {} ({} grains)",
+                            self.target,
+                            sim.len()
+                        ));
+                    }
+                }
+                sim.step()?;
+                Ok(LegStep::Stepped)
+            }
+            Some((_, done)) if *done < drive.hold_steps => {
+                sim.step()?;
+                *done += 1;
+                Ok(LegStep::Stepped)
+            }
+            &mut Some((phi_reached, _)) => Ok(LegStep::Reached(phi_reached)),
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 enum Phase {
-    /// The walls move until φ reaches the current target.
-    Compressing,
-    /// The walls rest for `hold_steps` at the target.
-    Holding {
-        /// φ of the stop measure when the target was reached [-].
-        phi_reached: f64,
-        done: u64,
-    },
+    /// The walls move to the current target and rest there.
+    Compressing(CompactionLeg),
     /// The sample taken at the target is being stabilised (round k, its stage and step
     /// inside the [`Stabiliser`]).
     Stabilising {
@@ -950,7 +1066,8 @@ impl Compactor {
         if let Some(pb) = progress {
             pb.set_length(estimate);
         }
-        set_motion(&mut sim, spec, true);
+        spec.drive().set_motion(&mut sim, true);
+        let first = CompactionLeg::new(targets[0]);
         Ok(Self {
             seed,
             dt,
@@ -960,7 +1077,7 @@ impl Compactor {
             estimate,
             steps: 0,
             reports: Vec::new(),
-            phase: Phase::Compressing,
+            phase: Phase::Compressing(first),
             sim,
         })
     }
@@ -992,70 +1109,43 @@ impl Compactor {
         let r = material.radius;
         loop {
             match &mut self.phase {
-                Phase::Compressing => {
-                    let target = self.targets[self.ti];
-                    let sim = &mut self.sim;
-                    let size = box_size(&sim.walls);
-                    if size.min() < 4.0 * r {
-                        return Err(InputError::invalid(
+                Phase::Compressing(leg) => {
+                    match leg.advance(&mut self.sim, &spec.drive(), progress)? {
+                        LegStep::Stepped => {
+                            self.steps += 1;
+                            return Ok(true);
+                        }
+                        LegStep::TooThin(phi) => {
+                            return Err(InputError::invalid(
                             "sample.targets_phi",
                             format!(
-                                "the box is thinner than 4 r (docs/model.md §6.4 stop) at φ = {:.4} before target {target} was reached: give a lower target or a thicker base sample",
-                                phi_now(sim, material, spec.measure)
+                                "the box is thinner than 4 r (docs/model.md §6.4 stop) at φ = {phi:.4} before target {} was reached: give a lower target or a thicker base sample",
+                                leg.target()
                             ),
                         )
                         .into());
-                    }
-                    if sim.steps.is_multiple_of(CHECK_EVERY) {
-                        let phi = phi_now(sim, material, spec.measure);
-                        if phi >= target {
-                            let phi_reached = phi_now(sim, material, spec.measure);
-                            set_motion(sim, spec, false);
-                            self.phase = Phase::Holding {
-                                phi_reached,
-                                done: 0,
-                            };
-                            continue;
                         }
-                        if let Some(pb) = progress
-                            && sim.steps.is_multiple_of(50 * CHECK_EVERY)
-                        {
-                            pb.set_position(sim.steps);
-                            pb.set_message(format!(
-                                "compaction: φ = {phi:.4} → {target} ({} grains)",
-                                sim.len()
-                            ));
+                        LegStep::Reached(phi_reached) => {
+                            let taken = self.take(spec, material, phi_reached);
+                            if taken.stabilised {
+                                let stab_seed = self.seed ^ 0x57ab_1115_e000_0000 ^ self.ti as u64;
+                                let stab = Stabiliser::start(
+                                    &taken.raw,
+                                    material,
+                                    spec.effects,
+                                    self.dt,
+                                    &spec.stabilisation,
+                                    stab_seed,
+                                )?;
+                                self.phase = Phase::Stabilising {
+                                    taken: Box::new(taken),
+                                    stab: Box::new(stab),
+                                };
+                            } else {
+                                let product = taken.raw.clone();
+                                self.target_done(spec, material, taken, product, None, progress)?;
+                            }
                         }
-                    }
-                    sim.step()?;
-                    self.steps += 1;
-                    return Ok(true);
-                }
-                Phase::Holding { done, .. } if *done < spec.hold_steps => {
-                    self.sim.step()?;
-                    *done += 1;
-                    self.steps += 1;
-                    return Ok(true);
-                }
-                &mut Phase::Holding { phi_reached, .. } => {
-                    let taken = self.take(spec, material, phi_reached);
-                    if taken.stabilised {
-                        let stab_seed = self.seed ^ 0x57ab_1115_e000_0000 ^ self.ti as u64;
-                        let stab = Stabiliser::start(
-                            &taken.raw,
-                            material,
-                            spec.effects,
-                            self.dt,
-                            &spec.stabilisation,
-                            stab_seed,
-                        )?;
-                        self.phase = Phase::Stabilising {
-                            taken: Box::new(taken),
-                            stab: Box::new(stab),
-                        };
-                    } else {
-                        let product = taken.raw.clone();
-                        self.target_done(spec, material, taken, product, None, progress)?;
                     }
                 }
                 Phase::Stabilising { stab, .. } => {
@@ -1063,9 +1153,10 @@ impl Compactor {
                         self.steps += 1;
                         return Ok(true);
                     }
-                    let Phase::Stabilising { taken, stab } =
-                        std::mem::replace(&mut self.phase, Phase::Compressing)
-                    else {
+                    let Phase::Stabilising { taken, stab } = std::mem::replace(
+                        &mut self.phase,
+                        Phase::Compressing(CompactionLeg::new(f64::NAN)),
+                    ) else {
                         unreachable!("matched above")
                     };
                     let (product, o) = stab.finish(taken.raw.provenance.clone());
@@ -1197,10 +1288,10 @@ impl Compactor {
             expansion_stabilised,
             file,
         });
-        set_motion(&mut self.sim, spec, true);
+        spec.drive().set_motion(&mut self.sim, true);
         self.ti += 1;
         self.phase = if self.ti < self.targets.len() {
-            Phase::Compressing
+            Phase::Compressing(CompactionLeg::new(self.targets[self.ti]))
         } else {
             if let Some(prefix) = &spec.save_prefix {
                 write_targets_csv(
@@ -1232,20 +1323,6 @@ impl Compactor {
             "wall_seconds": wall_seconds,
         });
         Ok((sample, self.reports))
-    }
-}
-
-/// Sets the wall velocities of the compaction box: at rest, or moving in at the wall speed
-/// (uniaxial: the top wall along −y; isotropic: every wall along its inward normal).
-fn set_motion(sim: &mut Simulation, spec: &CompactionSpec, on: bool) {
-    let speed = spec.wall_speed_cm_s;
-    for (k, w) in sim.walls.iter_mut().enumerate() {
-        w.velocity = match (on, spec.mode) {
-            (false, _) => V3::zeros(),
-            (true, CompactionMode::Uniaxial) if k == TOP => V3::new(0.0, -speed, 0.0),
-            (true, CompactionMode::Uniaxial) => V3::zeros(),
-            (true, CompactionMode::Isotropic) => speed * w.normal,
-        };
     }
 }
 

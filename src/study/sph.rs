@@ -17,7 +17,7 @@ use std::time::Duration;
 use super::Base;
 use crate::error::InputError;
 use crate::progress::{Mode, Progress, short_duration, with_heartbeat};
-use dustcal_sph::scene::Scene;
+use dustcal_sph::scene_file::Scene;
 
 /// What an unstable run leaves instead of `summary.json`.
 pub const FAILED_FILE: &str = "failed.json";
@@ -150,7 +150,7 @@ pub fn run_all(
         let dir = root.join(rel);
         let u = p.begin();
         let one = crate::engine::parallel::pool_of(1, "study.threads")?;
-        let what = match one.install(|| dustcal_sph::scenes::run(&run.scene, Some(&dir))) {
+        let what = match one.install(|| dustcal_sph::runners::run(&run.scene, Some(&dir))) {
             Ok(res) => {
                 dustcal_sph::cli::write_run(&dir, &res, &run.scene)?;
                 let wall = res

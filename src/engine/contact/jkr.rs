@@ -1,7 +1,7 @@
 //! JKR normal interaction (Johnson, Kendall & Roberts 1971; Dominik & Tielens 1997;
 //! Wada et al. 2007): contact radius from overlap, force and potential.
 
-use crate::engine::lanes::{F4, M4};
+use crate::engine::lanes::Real;
 use crate::material::JkrConstants;
 
 /// Maximum Newton iterations of the a(δ) solve (a guard: from the table seed one or two
@@ -104,67 +104,61 @@ fn seed_table() -> &'static [f64] {
     })
 }
 
-/// s = √(a/a₀) for the overlap `delta`, clamped to δ ≥ −δ_c, and the Newton iterations
-/// used, seeded by the interpolated table (or the leading-order seed beyond it).
+/// s = √(a/a₀) for the overlap `delta` (clamped to δ ≥ −δ_c) on every lane, seeded by the
+/// interpolated table (or the leading-order seed beyond it), then Newton as in [`newton`],
+/// each lane stopping at its own convergence. Also returns the lanes whose Newton
+/// derivative vanished (they need [`newton`]'s fallback seed, never seen from the table
+/// seed; their s is not final) and the iterations of the slowest lane.
 #[inline(always)]
-pub fn solve(c: &JkrConstants, delta: f64) -> (f64, u32) {
-    let du = ((delta + c.delta_c) / c.delta0).max(0.0);
+pub fn solve_lanes<T: Real>(c: &JkrConstants, delta: T) -> (T, T::Mask, u32) {
+    let du = ((delta + c.delta_c) / c.delta0).max(T::lit(0.0));
     let pos = (du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX);
-    let seed = if pos < SEED_NODES as f64 {
-        let table = seed_table();
-        let k = pos as usize;
-        let f = pos - k as f64;
-        table[k] + f * (table[k + 1] - table[k])
-    } else {
-        quadratic_seed(du)
-    };
-    let (w, it) = newton(du, seed);
-    (s_c() + w, it)
-}
-
-/// [`solve`] for four overlaps at once, lane by lane the same operations in the same
-/// order (so the same bits). Returns s and the lanes that need the scalar solve: those
-/// whose Newton derivative vanished (the scalar's fallback seed, never seen from the
-/// table seed).
-#[inline(always)]
-pub fn solve4(c: &JkrConstants, delta: F4) -> (F4, M4) {
-    let du = ((delta + c.delta_c) / c.delta0).max(F4::ZERO);
-    let pos = (du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX);
-    let in_table = pos.lt(F4::splat(SEED_NODES as f64));
-    // floor = the scalar's truncation `pos as usize` (pos ≥ 0), so `frac` has its bits.
-    let node = pos.floor();
-    let frac = pos - node;
-    let table = seed_table();
-    let (mut lo, mut hi) = (F4::ZERO, F4::ZERO);
-    for l in 0..4 {
-        if in_table.lane(l) {
-            // 0 ≤ node < 2³²: adding 2⁵² puts the integer in the low mantissa bits.
-            let k = ((node.0[l] + 4_503_599_627_370_496.0).to_bits() & 0xffff_ffff) as usize;
-            (lo.0[l], hi.0[l]) = (table[k], table[k + 1]);
-        }
-    }
+    let (in_table, seed) = T::interpolate(pos, seed_table(), SEED_NODES);
     let sc = s_c();
     let quadratic = (du / (18.0 * sc * sc)).sqrt();
-    let mut w = F4::select(in_table, lo + frac * (hi - lo), quadratic);
-    // Newton as in `newton`, each lane stopping at its own convergence.
+    let mut w = T::select(in_table, seed, quadratic);
     let (c3, c2) = (12.0 * sc, 18.0 * sc * sc);
-    let zero = du.le(F4::ZERO);
-    w = F4::select(zero, F4::ZERO, w);
+    let zero = du.le(T::lit(0.0));
+    w = T::select(zero, T::lit(0.0), w);
     let mut done = zero;
-    let mut scalar = M4::NONE;
+    let mut fallback = T::none();
     let mut it = 0;
-    while it < MAX_NEWTON_ITERATIONS && !done.all() {
+    while it < MAX_NEWTON_ITERATIONS && !T::all(done) {
         it += 1;
-        let q = ((3.0 * w + c3) * w + c2) * w * w - du;
-        let qp = ((12.0 * w + 3.0 * c3) * w + 2.0 * c2) * w;
-        scalar = scalar | (!done & qp.le(F4::ZERO));
-        let next = (w - q / qp).max(F4::ZERO);
-        let converged = (next - w).abs().le(NEWTON_TOLERANCE * next);
-        let frozen = done | scalar;
-        w = F4::select(frozen, w, next);
+        let q = ((w * 3.0 + c3) * w + c2) * w * w - du;
+        let qp = ((w * 12.0 + 3.0 * c3) * w + 2.0 * c2) * w;
+        fallback = fallback | (!done & qp.le(T::lit(0.0)));
+        let next = (w - q / qp).max(T::lit(0.0));
+        let converged = (next - w).abs().le(next * NEWTON_TOLERANCE);
+        let frozen = done | fallback;
+        w = T::select(frozen, w, next);
         done = frozen | converged;
     }
-    (s_c() + w, scalar)
+    (w + sc, fallback, it)
+}
+
+/// s = √(a/a₀) for the overlap `delta`, clamped to δ ≥ −δ_c, and the Newton iterations
+/// used: [`solve_lanes`] at width one, and [`newton`] with its fallback seed where the
+/// derivative vanished.
+#[inline(always)]
+pub fn solve(c: &JkrConstants, delta: f64) -> (f64, u32) {
+    let (s, fallback, it) = solve_lanes(c, delta);
+    if fallback {
+        return solve_with_fallback(c, delta);
+    }
+    (s, it)
+}
+
+/// The scalar solve from the same seed with [`newton`]'s fallback (a vanished derivative
+/// reseeds at the leading-order w).
+#[cold]
+#[inline(never)]
+fn solve_with_fallback(c: &JkrConstants, delta: f64) -> (f64, u32) {
+    let du = ((delta + c.delta_c) / c.delta0).max(0.0);
+    let pos = (du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX);
+    let (in_table, seed) = f64::interpolate(pos, seed_table(), SEED_NODES);
+    let (w, it) = newton(du, if in_table { seed } else { quadratic_seed(du) });
+    (s_c() + w, it)
 }
 
 /// The table alone, linearly interpolated, without a Newton step: s = √(a/a₀) (for the
@@ -201,18 +195,12 @@ pub fn contact_radius_counted(c: &JkrConstants, delta: f64) -> (f64, u32) {
     (c.a0 * s * s, it)
 }
 
-/// Normal force from s = √(a/a₀): F = 4F_c(s⁶ − s³) (Wada et al. 2007 Eq. 3).
-#[inline]
-pub fn force_s(c: &JkrConstants, s: f64) -> f64 {
-    let s3 = s * s * s;
-    4.0 * c.f_c * s3 * (s3 - 1.0)
-}
-
-/// [`force_s`] for four lanes (the same operations in the same order).
+/// Normal force from s = √(a/a₀): F = 4F_c(s⁶ − s³) (Wada et al. 2007 Eq. 3), on every
+/// lane.
 #[inline(always)]
-pub fn force_s4(c: &JkrConstants, s: F4) -> F4 {
+pub fn force_s<T: Real>(c: &JkrConstants, s: T) -> T {
     let s3 = s * s * s;
-    4.0 * c.f_c * s3 * (s3 - 1.0)
+    s3 * (4.0 * c.f_c) * (s3 - 1.0)
 }
 
 /// Potential from s = √(a/a₀) (see [`potential`]).
@@ -250,6 +238,7 @@ pub fn potential(c: &JkrConstants, a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::lanes::F4;
     use crate::material::Material;
 
     fn pair() -> JkrConstants {
@@ -282,8 +271,8 @@ mod tests {
         let mut fallback = 0;
         for quad in deltas.chunks(4) {
             let d = F4([quad[0], quad[1], quad[2], quad[3]]);
-            let (s4, scalar) = solve4(&c, d);
-            let f4 = force_s4(&c, s4);
+            let (s4, scalar, _) = solve_lanes(&c, d);
+            let f4 = force_s(&c, s4);
             for (l, &delta) in quad.iter().enumerate() {
                 if scalar.lane(l) {
                     fallback += 1;
@@ -291,6 +280,13 @@ mod tests {
                 }
                 let s = solve(&c, delta).0;
                 assert_eq!(s4.0[l].to_bits(), s.to_bits(), "s at δ = {delta:e}");
+                // The lane form's Newton at width one is the classic scalar Newton from
+                // the same seed, iteration count included.
+                assert_eq!(
+                    solve_with_fallback(&c, delta),
+                    solve(&c, delta),
+                    "scalar Newton at δ = {delta:e}"
+                );
                 assert_eq!(f4.0[l].to_bits(), force_s(&c, s).to_bits());
             }
         }

@@ -3,6 +3,7 @@
 use nalgebra::Vector3;
 
 use super::pointers::correction_factor;
+use crate::engine::lanes::{Real, Vector};
 
 /// The pointer correction c = (1 − ξ_crit/|D|) D for D = lever·(n1 + n_other), or
 /// `None` below the threshold (model.md §3.5 step 2).
@@ -69,9 +70,9 @@ pub fn limit_wall(
 }
 
 /// Torque on grain i from U_r = ½ k_r R² |n1 + n2|²: τ_i = −k_r R² n1×n2 (j gets −τ_i).
-#[inline]
-pub fn torque(k_r: f64, lever: f64, n1: &Vector3<f64>, n2: &Vector3<f64>) -> Vector3<f64> {
-    -k_r * lever * lever * n1.cross(n2)
+#[inline(always)]
+pub fn torque<V: Vector>(k_r: f64, lever: f64, n1: &V, n2: &V) -> V {
+    n1.cross(n2).scale(V::Real::lit(-k_r * lever * lever))
 }
 
 /// Elastic energy ½ k_r R² |n1 + n2|² [erg].

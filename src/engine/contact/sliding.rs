@@ -3,14 +3,15 @@
 use nalgebra::Vector3;
 
 use super::pointers::correction_factor;
+use crate::engine::lanes::{Real, Vector};
 
 /// Tangential part ζ of Δn = n1 − n2 with respect to the contact normal n_c; the
 /// sliding displacement is ξ_s = r ζ.
-#[inline]
-pub fn zeta(n1: &Vector3<f64>, n2: &Vector3<f64>, nc: &Vector3<f64>) -> (Vector3<f64>, f64) {
-    let dn = n1 - n2;
+#[inline(always)]
+pub fn zeta<V: Vector>(n1: &V, n2: &V, nc: &V) -> (V, V::Real) {
+    let dn = *n1 - *n2;
     let dn_n = dn.dot(nc);
-    (dn - dn_n * nc, dn_n)
+    (dn - nc.scale(dn_n), dn_n)
 }
 
 /// Inelastic limit: if |ξ_s| = r|ζ| > ξ_crit, moves both pointers so that the
@@ -63,18 +64,22 @@ pub fn limited_zeta(
 }
 
 /// Force on grain i and torques on i and j for a given ζ (see [`force_torque`]).
-#[inline]
-pub fn force_torque_from(
+#[inline(always)]
+pub fn force_torque_from<V: Vector>(
     k_s: f64,
     radius: f64,
-    n1: &Vector3<f64>,
-    n2: &Vector3<f64>,
-    z: &Vector3<f64>,
-    dn_n: f64,
-    dist: f64,
-) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+    n1: &V,
+    n2: &V,
+    z: &V,
+    dn_n: V::Real,
+    dist: V::Real,
+) -> (V, V, V) {
     let kr2 = k_s * radius * radius;
-    (kr2 * dn_n / dist * z, -kr2 * n1.cross(z), kr2 * n2.cross(z))
+    (
+        z.scale(dn_n * kr2 / dist),
+        n1.cross(z).scale(V::Real::lit(-kr2)),
+        n2.cross(z).scale(V::Real::lit(kr2)),
+    )
 }
 
 /// Force on grain i, torque on i and torque on j from U_s = ½ k_s r² |ζ|²

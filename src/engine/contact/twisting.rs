@@ -1,17 +1,20 @@
 //! Twisting spring (Dominik & Tielens 1997; Wada et al. 2007 §2.5; model.md §3.4).
 
+use crate::engine::lanes::Vector;
+
 /// Integrates the twisting angle over one step: φ += Δt (Δω^n + ½Δt Δω̇^n)·n_c^{n+1}
 /// (model.md §3.4, the new normal on both ends: it turns by O(Δt) per step), written with
 /// the grains' rotation vectors of the step θ = Δt ω + ½Δt² ω̇
 /// ([`crate::engine::contact::pointers::rotation_vector`]): φ += (θ_i − θ_j)·n_c.
-#[inline]
-pub fn advance_by(
-    phi: f64,
-    theta_i: &nalgebra::Vector3<f64>,
-    theta_j: &nalgebra::Vector3<f64>,
-    n: &nalgebra::Vector3<f64>,
-) -> f64 {
-    phi + (theta_i - theta_j).dot(n)
+#[inline(always)]
+pub fn advance_by<V: Vector>(phi: V::Real, theta_i: &V, theta_j: &V, n: &V) -> V::Real {
+    phi + (*theta_i - *theta_j).dot(n)
+}
+
+/// Torque on grain i from U_t = ½ k_t φ²: τ_i = −k_t φ n_c (j gets −τ_i).
+#[inline(always)]
+pub fn torque<V: Vector>(k_t: f64, phi: V::Real, n: &V) -> V {
+    n.scale(phi * -k_t)
 }
 
 /// Inelastic limit on |φ| (both signs; the original code limits only φ > 0, a bug,

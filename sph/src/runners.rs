@@ -8,7 +8,7 @@ use crate::error::SphError;
 use crate::material::{Material, PointStrengths};
 use crate::neighbors::Periodic;
 use crate::output::{Series, Snapshots};
-use crate::scene::{Scene, SceneKind};
+use crate::scene_file::{Scene, SceneKind};
 use crate::sim::{Particles, Sim, Wall, WallKind};
 use nalgebra::Vector3;
 use serde::Serialize;
