@@ -17,7 +17,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::engine::contact::pointers::GrainRotation;
-use crate::engine::contact::{jkr, pointers, rolling, sliding, twisting};
+use crate::engine::contact::{damping, jkr, pointers, rolling, sliding, twisting};
 use crate::engine::effects::{Effects, Glue, GlueReference, Spring};
 use crate::engine::lanes::{F4, M4, V4};
 use crate::engine::ledger::Tally;
@@ -385,7 +385,7 @@ pub fn pair_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
 /// F_d = (c_v a + c) v_n, v_n from the backward difference of δ (model.md §2); stores δ
 /// for the next step and, with the ledger, books the damping work.
 #[inline(always)]
-fn damping<const L: bool>(
+fn damp_and_book<const L: bool>(
     c: &Ctx,
     delta: f64,
     a: f64,
@@ -394,8 +394,7 @@ fn damping<const L: bool>(
     damp_force: &mut [f64],
     t: &mut Tally,
 ) -> f64 {
-    let vn = (delta - stored[k]) / c.dt;
-    let fd = (c.damp_visco * a + c.damp_constant) * vn;
+    let (fd, vn) = damping::force(c.damp_visco, c.damp_constant, a, delta, stored[k], c.dt);
     stored[k] = delta;
     if L {
         // Trapezoidal work of the damping force over the step, consistent with the
@@ -505,7 +504,7 @@ fn pair_scalar<const R: u8, const S: u8, const T: u8, const D: bool, const L: bo
         ch.kappa[k] = kappa;
     }
     if D {
-        fn_ += damping::<L>(c, delta, a, k, ch.stored, ch.damp_force, t);
+        fn_ += damp_and_book::<L>(c, delta, a, k, ch.stored, ch.damp_force, t);
     }
     let mut f = fn_ * n;
     let mut ti = V3::zeros();
@@ -675,8 +674,8 @@ fn pair_batch<const R: u8, const S: u8, const T: u8, const D: bool>(
     if D {
         // F += c a v_n, v_n from the backward difference of δ (model.md §2).
         let stored = F4(std::array::from_fn(|l| ch.stored[k0 + l]));
-        let vn = (delta - stored) / c.dt;
-        fn_ = fn_ + (c.damp_visco * a + c.damp_constant) * vn;
+        let (fd, _) = damping::force(c.damp_visco, c.damp_constant, a, delta, stored, c.dt);
+        fn_ = fn_ + fd;
     }
     let mut f = n.scale(fn_);
     let mut ti = V4::ZERO;
@@ -878,7 +877,7 @@ pub fn wall_chunk<const R: u8, const S: u8, const T: u8, const D: bool, const L:
         }
         let mut record = -fn_ * nw;
         if D {
-            fn_ += damping::<L>(c, delta, a, k, ch.stored, ch.damp_force, &mut t);
+            fn_ += damp_and_book::<L>(c, delta, a, k, ch.stored, ch.damp_force, &mut t);
         }
         let mut f = fn_ * nw;
         let mut tq = V3::zeros();

@@ -301,10 +301,10 @@ pub trait Real:
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
     /// Whether every lane of `m` is set.
     fn all(m: Self::Mask) -> bool;
-    /// Linear interpolation in `table` at fractional index `pos` ≥ 0 for the lanes with
-    /// `pos < nodes` (the flag); the others get 0. Lane by lane, the bits of
+    /// Linear interpolation in `table` at fractional index `pos` ≥ 0 on the lanes with
+    /// `pos < nodes`, `otherwise` on the others. Lane by lane, the bits of
     /// `table[k] + f (table[k + 1] − table[k])` with k = ⌊pos⌋, f = pos − k.
-    fn interpolate(pos: Self, table: &[f64], nodes: usize) -> (Self::Mask, Self);
+    fn interpolate(pos: Self, table: &[f64], nodes: usize, otherwise: Self) -> Self;
 }
 
 impl Real for f64 {
@@ -346,13 +346,13 @@ impl Real for f64 {
         m
     }
     #[inline(always)]
-    fn interpolate(pos: Self, table: &[f64], nodes: usize) -> (bool, Self) {
+    fn interpolate(pos: Self, table: &[f64], nodes: usize, otherwise: Self) -> Self {
         if pos < nodes as f64 {
             let k = pos as usize;
             let f = pos - k as f64;
-            (true, table[k] + f * (table[k + 1] - table[k]))
+            table[k] + f * (table[k + 1] - table[k])
         } else {
-            (false, 0.0)
+            otherwise
         }
     }
 }
@@ -396,7 +396,7 @@ impl Real for F4 {
         m.all()
     }
     #[inline(always)]
-    fn interpolate(pos: Self, table: &[f64], nodes: usize) -> (M4, Self) {
+    fn interpolate(pos: Self, table: &[f64], nodes: usize, otherwise: Self) -> Self {
         let in_table = pos.lt(F4::splat(nodes as f64));
         // floor = the scalar's truncation `pos as usize` (pos ≥ 0), so `frac` has its bits.
         let node = pos.floor();
@@ -409,10 +409,7 @@ impl Real for F4 {
                 (lo.0[l], hi.0[l]) = (table[k], table[k + 1]);
             }
         }
-        (
-            in_table,
-            F4::select(in_table, lo + frac * (hi - lo), F4::ZERO),
-        )
+        F4::select(in_table, lo + frac * (hi - lo), otherwise)
     }
 }
 

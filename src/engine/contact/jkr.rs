@@ -113,10 +113,9 @@ fn seed_table() -> &'static [f64] {
 pub fn solve_lanes<T: Real>(c: &JkrConstants, delta: T) -> (T, T::Mask, u32) {
     let du = ((delta + c.delta_c) / c.delta0).max(T::lit(0.0));
     let pos = (du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX);
-    let (in_table, seed) = T::interpolate(pos, seed_table(), SEED_NODES);
     let sc = s_c();
     let quadratic = (du / (18.0 * sc * sc)).sqrt();
-    let mut w = T::select(in_table, seed, quadratic);
+    let mut w = T::interpolate(pos, seed_table(), SEED_NODES, quadratic);
     let (c3, c2) = (12.0 * sc, 18.0 * sc * sc);
     let zero = du.le(T::lit(0.0));
     w = T::select(zero, T::lit(0.0), w);
@@ -156,8 +155,10 @@ pub fn solve(c: &JkrConstants, delta: f64) -> (f64, u32) {
 fn solve_with_fallback(c: &JkrConstants, delta: f64) -> (f64, u32) {
     let du = ((delta + c.delta_c) / c.delta0).max(0.0);
     let pos = (du / span()).sqrt() * (SEED_NODES as f64 / SEED_T_MAX);
-    let (in_table, seed) = f64::interpolate(pos, seed_table(), SEED_NODES);
-    let (w, it) = newton(du, if in_table { seed } else { quadratic_seed(du) });
+    let (w, it) = newton(
+        du,
+        f64::interpolate(pos, seed_table(), SEED_NODES, quadratic_seed(du)),
+    );
     (s_c() + w, it)
 }
 
