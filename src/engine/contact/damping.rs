@@ -7,7 +7,7 @@ use crate::engine::lanes::Real;
 
 /// The damping force [dyn] (positive = repulsive) and v_n [cm s⁻¹] of a contact of radius
 /// `a` [cm] whose overlap went from `stored` to `delta` [cm] in `dt` [s], on every lane.
-#[inline(always)]
+#[inline]
 pub fn force<T: Real>(visco: f64, constant: f64, a: T, delta: T, stored: T, dt: f64) -> (T, T) {
     let vn = (delta - stored) / dt;
     ((a * visco + constant) * vn, vn)

@@ -70,7 +70,7 @@ pub fn limit_wall(
 }
 
 /// Torque on grain i from U_r = ½ k_r R² |n1 + n2|²: τ_i = −k_r R² n1×n2 (j gets −τ_i).
-#[inline(always)]
+#[inline]
 pub fn torque<V: Vector>(k_r: f64, lever: f64, n1: &V, n2: &V) -> V {
     n1.cross(n2).scale(V::Real::lit(-k_r * lever * lever))
 }

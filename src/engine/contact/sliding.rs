@@ -7,7 +7,7 @@ use crate::engine::lanes::{Real, Vector};
 
 /// Tangential part ζ of Δn = n1 − n2 with respect to the contact normal n_c; the
 /// sliding displacement is ξ_s = r ζ.
-#[inline(always)]
+#[inline]
 pub fn zeta<V: Vector>(n1: &V, n2: &V, nc: &V) -> (V, V::Real) {
     let dn = *n1 - *n2;
     let dn_n = dn.dot(nc);
@@ -64,7 +64,7 @@ pub fn limited_zeta(
 }
 
 /// Force on grain i and torques on i and j for a given ζ (see [`force_torque`]).
-#[inline(always)]
+#[inline]
 pub fn force_torque_from<V: Vector>(
     k_s: f64,
     radius: f64,

@@ -6,13 +6,13 @@ use crate::engine::lanes::Vector;
 /// (model.md §3.4, the new normal on both ends: it turns by O(Δt) per step), written with
 /// the grains' rotation vectors of the step θ = Δt ω + ½Δt² ω̇
 /// ([`crate::engine::contact::pointers::rotation_vector`]): φ += (θ_i − θ_j)·n_c.
-#[inline(always)]
+#[inline]
 pub fn advance_by<V: Vector>(phi: V::Real, theta_i: &V, theta_j: &V, n: &V) -> V::Real {
     phi + (*theta_i - *theta_j).dot(n)
 }
 
 /// Torque on grain i from U_t = ½ k_t φ²: τ_i = −k_t φ n_c (j gets −τ_i).
-#[inline(always)]
+#[inline]
 pub fn torque<V: Vector>(k_t: f64, phi: V::Real, n: &V) -> V {
     n.scale(phi * -k_t)
 }
