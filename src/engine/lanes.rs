@@ -296,7 +296,6 @@ pub trait Real:
     fn max(self, o: Self) -> Self;
     fn abs(self) -> Self;
     fn le(self, o: Self) -> Self::Mask;
-    fn lt(self, o: Self) -> Self::Mask;
     /// `a` where `m` is set, else `b` (bit for bit).
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
     /// Whether every lane of `m` is set.
@@ -332,10 +331,6 @@ impl Real for f64 {
     #[inline(always)]
     fn le(self, o: Self) -> bool {
         self <= o
-    }
-    #[inline(always)]
-    fn lt(self, o: Self) -> bool {
-        self < o
     }
     #[inline(always)]
     fn select(m: bool, a: Self, b: Self) -> Self {
@@ -382,10 +377,6 @@ impl Real for F4 {
     #[inline(always)]
     fn le(self, o: Self) -> M4 {
         F4::le(self, o)
-    }
-    #[inline(always)]
-    fn lt(self, o: Self) -> M4 {
-        F4::lt(self, o)
     }
     #[inline(always)]
     fn select(m: M4, a: Self, b: Self) -> Self {

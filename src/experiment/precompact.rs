@@ -11,7 +11,10 @@ use crate::engine::Simulation;
 use crate::engine::box_walls::{self, TOP};
 use crate::engine::walls::WallModifiers;
 use crate::error::{InputError, RunError};
-use crate::generate::compaction::{CompactionLeg, CompactionMode, LegStep, PhiMeasure, WallDrive};
+use crate::generate::compaction::{
+    CompactionLeg, CompactionMode, DEFAULT_WALL_FRICTION, DEFAULT_WALL_SPEED_CM_S, LegStep,
+    PhiMeasure, WallDrive,
+};
 use crate::output::Summary;
 
 /// `[experiment.precompact]`: static compaction before a tensile or shear test.
@@ -32,9 +35,9 @@ impl Default for Precompact {
     fn default() -> Self {
         Self {
             target_phi: 0.3,
-            wall_speed_cm_s: 1.0,
-            side_rolling: 0.001,
-            side_sliding: 0.001,
+            wall_speed_cm_s: DEFAULT_WALL_SPEED_CM_S,
+            side_rolling: DEFAULT_WALL_FRICTION,
+            side_sliding: DEFAULT_WALL_FRICTION,
             hold_steps: 0,
             gap_radii: box_walls::DEFAULT_GAP_RADII,
         }

@@ -862,7 +862,6 @@ struct Taken {
     raw: Sample,
 }
 
-/// Phase of a compaction ([`Compactor`]).
 /// How the walls of a compaction box move and when they stop: what a static compaction
 /// needs besides the box itself. The sample generator's compaction (one leg per target)
 /// and the precompaction of a plate test (one leg) share it.
@@ -975,6 +974,7 @@ impl CompactionLeg {
     }
 }
 
+/// Phase of a compaction ([`Compactor`]).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 enum Phase {
     /// The walls move to the current target and rest there.
