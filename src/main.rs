@@ -460,9 +460,10 @@ fn main() -> ExitCode {
         Command::Report { dir } => dustcal_report::write_report(&dir)
             .map(|r| {
                 println!(
-                    "wrote {} ({} figures, {} left out)",
+                    "wrote {} ({} figures drawn, {} kept from the earlier report, {} left out)",
                     dir.join("REPORT.md").display(),
                     r.drawn,
+                    r.kept,
                     r.skipped
                 )
             })

@@ -1,6 +1,7 @@
 //! The figures of a report, each built from the files of a calibration directory. A figure
 //! whose data the profile did not produce is [`Outcome::Skipped`] with the reason, never
-//! drawn empty. Laws: [P] = Seizinger, Speith & Kley 2013; T_SPH of Blum & Schräpler 2004;
+//! drawn empty; one whose raw inputs are not committed and not here is
+//! [`Outcome::InputsAbsent`], and an earlier drawing of it is kept. Laws: [P] = Seizinger, Speith & Kley 2013; T_SPH of Blum & Schräpler 2004;
 //! Σ_SPH of Güttler et al. 2009 (all in `dustcal_calibration::laws`).
 
 use dustcal_calibration::columns as col;
@@ -32,6 +33,14 @@ pub enum Outcome {
         title: String,
         why: String,
     },
+    /// The figure's raw inputs (run series, trajectories, SPH final states: never
+    /// committed) are not in this directory, although the runs finished: a figure an
+    /// earlier report drew from them is kept rather than deleted.
+    InputsAbsent {
+        name: String,
+        title: String,
+        why: String,
+    },
 }
 
 /// A reference law drawn beside data: its legend label and its strength [Pa] at φ.
@@ -50,6 +59,14 @@ const MARKERS: [Marker; 4] = [
 
 fn skipped(name: &str, title: &str, why: impl Into<String>) -> Built {
     Ok(Outcome::Skipped {
+        name: name.into(),
+        title: title.into(),
+        why: why.into(),
+    })
+}
+
+fn inputs_absent(name: &str, title: &str, why: impl Into<String>) -> Built {
+    Ok(Outcome::InputsAbsent {
         name: name.into(),
         title: title.into(),
         why: why.into(),
@@ -360,7 +377,7 @@ fn curves(
         used.push(format!("`sweeps/{sweep}/{dir}/series.csv`"));
     }
     if p.series.is_empty() {
-        return skipped(
+        return inputs_absent(
             name,
             title,
             format!(
@@ -986,10 +1003,10 @@ pub fn sph_fields(c: &Calibration) -> Built {
         }
     }
     if panels.is_empty() {
-        return skipped(
+        return inputs_absent(
             name,
             title,
-            "no SPH run wrote its final state (set `output.final_state = true` in a scene of the profile)",
+            "no SPH run's `final_state.csv` is present (written only with `output.final_state = true` in a scene of the profile, and never committed)",
         );
     }
     Ok(Outcome::Drawn {
@@ -1010,7 +1027,15 @@ pub fn sph_fields(c: &Calibration) -> Built {
     })
 }
 
-/// Dissipated energy by channel and broken contacts during a pull ([P] Fig. 9).
+/// The share of contact making and breaking in the dissipation that [P] §4.2 reports for
+/// Fig. 9 [%], drawn as a reference line.
+const PAPER_CONTACT_SHARE_PCT: f64 = 3.0;
+
+/// Dissipated energy by channel and broken contacts during a pull ([P] Fig. 9), for every
+/// cake and contact-model variant of the `tensile-energy` sweep (first seed of each). The
+/// channel breakdown is drawn for the first variant (the paper's model); every run adds a
+/// curve of broken contacts and of the share of contact making and breaking, and a
+/// sentence of end-of-pull shares read from its `summary.json`.
 pub fn dissipation(c: &Calibration) -> Built {
     let (name, title) = (
         "dissipation",
@@ -1022,6 +1047,9 @@ pub fn dissipation(c: &Calibration) -> Built {
     };
     let dirs = runs.strs(col::DIR)?;
     let methods = runs.strs(col::METHOD)?;
+    let variants = runs.strs(col::VARIANT)?;
+    let first_variant = variants.first().cloned().unwrap_or_default();
+    let several_variants = variants.iter().any(|v| *v != first_variant);
     let channels = [
         "rolling", "sliding", "twisting", "damping", "contact", "wall",
     ];
@@ -1031,47 +1059,148 @@ pub fn dissipation(c: &Calibration) -> Built {
         Axis::linear("pull distance [µm]"),
         Axis::linear("contacts broken since the pull began [-]"),
     );
+    let mut share = Panel::new(
+        "contact making and breaking",
+        Axis::linear("pull distance [µm]"),
+        Axis::log("share of the dissipation [%]"),
+    );
+    let mut sentences = Vec::new();
+    let mut x_max: f64 = 0.0;
     let mut seen = std::collections::BTreeSet::new();
-    for (k, (dir, m)) in dirs.iter().zip(&methods).enumerate() {
-        if !seen.insert(m.clone()) {
+    for (k, ((dir, m), v)) in dirs.iter().zip(&methods).zip(&variants).enumerate() {
+        if !seen.insert((m.clone(), v.clone())) {
             continue;
         }
-        let Some(s) = c.run_series(sweep, dir) else {
+        let label = if several_variants {
+            format!("{m}, {v}")
+        } else {
+            m.clone()
+        };
+        let series = c
+            .run_series(sweep, dir)
+            .filter(|s| s.has("dissipated_total_FcDc"));
+        let run = c.sweep_dir(sweep).join(dir);
+        if let Ok(sum) = read_json(&run.join("summary.json")) {
+            // F_c δ_c in J: the ledger's total in J over the series' last total in F_c δ_c.
+            let unit = match &series {
+                Some(s) => s.f64s("dissipated_total_FcDc")?.last().copied(),
+                None => None,
+            }
+            .map(|fcdc| num(&sum, "dissipated_total_J") / fcdc)
+            .filter(|u| u.is_finite() && *u > 0.0);
+            sentences.push(shares_sentence(&label, &sum, unit));
+        }
+        let Some(s) = series else {
             continue;
         };
-        if !s.has("dissipated_total_FcDc") {
-            continue;
-        }
         let x = s.f64s("displacement_um")?;
-        let mut p = Panel::new(
-            format!("{m}: dissipation by channel"),
-            Axis::linear("pull distance [µm]"),
-            Axis::log("dissipated energy [F_c δ_c]"),
-        );
-        for (j, ch) in channels.iter().enumerate() {
-            let (xx, yy) = thin(&x, &s.f64s(&format!("dissipated_{ch}_FcDc"))?, 300);
-            p.push(Series::new(*ch, Style::Line, xx, yy).with_color(j));
+        x_max = x.iter().copied().fold(x_max, f64::max);
+        if *v == first_variant {
+            let mut p = Panel::new(
+                format!("{label}: dissipation by channel"),
+                Axis::linear("pull distance [µm]"),
+                Axis::log("dissipated energy [F_c δ_c]"),
+            );
+            for (j, ch) in channels.iter().enumerate() {
+                let (xx, yy) = thin(&x, &s.f64s(&format!("dissipated_{ch}_FcDc"))?, 300);
+                p.push(Series::new(*ch, Style::Line, xx, yy).with_color(j));
+            }
+            panels.push(p);
         }
-        panels.push(p);
         let (xx, yy) = thin(&x, &s.f64s("contacts_broken")?, 300);
-        broken.push(Series::new(m.clone(), Style::Line, xx, yy).with_color(k));
+        broken.push(Series::new(label.clone(), Style::Line, xx, yy).with_color(k));
+        // The share is drawn where the dissipation is already resolved (a tenth of a
+        // percent of its final value), so the first steps' noise does not set the axis.
+        let (contact, total) = (
+            s.f64s("dissipated_contact_FcDc")?,
+            s.f64s("dissipated_total_FcDc")?,
+        );
+        let floor = 1e-3 * total.last().copied().unwrap_or(0.0);
+        let (mut sx, mut sy) = (Vec::new(), Vec::new());
+        for ((&xi, &ci), &ti) in x.iter().zip(&contact).zip(&total) {
+            if ti > floor && ti > 0.0 && ci > 0.0 {
+                sx.push(xi);
+                sy.push(100.0 * ci / ti);
+            }
+        }
+        let (xx, yy) = thin(&sx, &sy, 300);
+        share.push(Series::new(label, Style::Line, xx, yy).with_color(k));
     }
     if panels.is_empty() {
-        return skipped(
+        return inputs_absent(
             name,
             title,
             "no series of the ledger runs are present (they are not committed; rerun the sweep)",
         );
     }
+    share.push(
+        Series::new(
+            format!("[P]: ≈ {PAPER_CONTACT_SHARE_PCT} %"),
+            Style::Dashed,
+            vec![0.0, x_max],
+            vec![PAPER_CONTACT_SHARE_PCT; 2],
+        )
+        .with_color(7),
+    );
     panels.push(broken);
+    panels.push(share);
+    let variants_note = if several_variants {
+        " Variants: `default` is the paper's model (m_r = 8, m_s = 2.5), `rolling-1` sets the rolling \
+         modifier to 1, `wada` sets m_r = m_s = 1 (Wada et al. 2007)."
+    } else {
+        ""
+    };
     Ok(Outcome::Drawn {
-        figure: Figure { name: name.into(), title: title.into(), footer: c.footer(&[sweep]), columns: 2, panels },
-        caption: "Energy dissipated since the start of the pull by each channel of the energy ledger (inelastic rolling, \
-                  sliding, twisting, viscoelastic damping, contact breaking, wall contacts), in units of F_c δ_c of a \
-                  grain pair, and the contacts broken, for a BAM and a static-compaction cake. [P] finds rolling ≈ 80 % \
-                  and contact breaking ≈ 3 % of the total. Data: the runs' `series.csv` under `sweeps/tensile-energy`."
-            .into(),
+        figure: Figure {
+            name: name.into(),
+            title: title.into(),
+            footer: c.footer(&[sweep]),
+            columns: 2,
+            panels,
+        },
+        caption: format!(
+            "Energy dissipated since the start of the pull by each channel of the energy ledger (inelastic \
+             rolling, sliding, twisting, viscoelastic damping, contact making and breaking, wall contacts), in \
+             units of F_c δ_c of a grain pair, the contacts broken, and the share of contact making and breaking \
+             in the dissipation, for a BAM and a static-compaction cake. [P] finds rolling ≈ 80 % and contact \
+             breaking ≈ 3 % of the total.{variants_note} At the end of the pull (from each run's `summary.json`): \
+             {}. Data: the runs' `series.csv` and `summary.json` under `sweeps/tensile-energy`.",
+            sentences.join("; ")
+        ),
     })
+}
+
+/// The end-of-pull shares of one ledger run: each channel's percentage of the dissipated
+/// energy, the contacts made and broken, and the dissipation per broken contact (in F_c δ_c
+/// when the energy unit `unit_j` [J] is known, else in J).
+fn shares_sentence(label: &str, sum: &Value, unit_j: Option<f64>) -> String {
+    let total = num(sum, "dissipated_total_J");
+    let pct = |ch: &str| 100.0 * num(sum, &format!("dissipated_{ch}_J")) / total;
+    let (made, broken) = (num(sum, "contacts_made"), num(sum, "contacts_broken"));
+    let per_broken = if broken > 0.0 {
+        let e = total / broken;
+        match unit_j {
+            Some(u) => format!(
+                ", {} F_c δ_c dissipated per broken contact",
+                crate::numbers::sig4(e / u)
+            ),
+            None => format!(
+                ", {} J dissipated per broken contact",
+                crate::numbers::sig4(e)
+            ),
+        }
+    } else {
+        String::new()
+    };
+    format!(
+        "{label}: rolling {:.0} %, twisting {:.0} %, sliding {:.1} %, damping {:.2} %, contact making and \
+         breaking {:.2} % ({made:.0} made, {broken:.0} broken{per_broken})",
+        pct("rolling"),
+        pct("twisting"),
+        pct("sliding"),
+        pct("damping"),
+        pct("contact"),
+    )
 }
 
 /// The runs of the `pictures` stage: directory under `DIR/pictures`, name in titles, the
@@ -1184,7 +1313,7 @@ pub fn grain_pictures(c: &Calibration) -> Built {
         match picture_run(c, spec) {
             Ok(Some(r)) => runs.push(r),
             Ok(None) => {}
-            Err(why) => return skipped(name, title, why),
+            Err(why) => return inputs_absent(name, title, why),
         }
     }
     if runs.is_empty() {

@@ -16,6 +16,8 @@ use crate::numbers::{dur, percent, pm, sig4};
 pub struct ReportSummary {
     pub drawn: usize,
     pub skipped: usize,
+    /// Figures kept from the earlier report because their raw inputs are not here.
+    pub kept: usize,
 }
 
 /// The paper's law a fit is compared with: power laws (a [kPa], b).
@@ -385,6 +387,33 @@ fn run_costs(sweep_dir: &Path) -> (usize, f64) {
     (n, total)
 }
 
+/// The section of figure `name` in the earlier report `previous` (its heading, image,
+/// caption and links, without a kept-note of its own), when its PNG, SVG and CSV are still
+/// in `fig_dir`.
+fn kept_section(previous: &str, fig_dir: &Path, name: &str, title: &str) -> Option<String> {
+    if !["png", "svg", "csv"]
+        .iter()
+        .all(|ext| fig_dir.join(format!("{name}.{ext}")).is_file())
+    {
+        return None;
+    }
+    let head = format!("### {title}\n");
+    let start = previous.find(&head)?;
+    let rest = &previous[start + head.len()..];
+    let end = [rest.find("\n### "), rest.find("\n## ")]
+        .into_iter()
+        .flatten()
+        .min()
+        .unwrap_or(rest.len());
+    let body: Vec<&str> = rest[..end]
+        .lines()
+        .filter(|l| !l.starts_with("*Kept from the earlier report"))
+        .collect();
+    let body = body.join("\n");
+    body.contains(&format!("](figures/{name}.png)"))
+        .then(|| format!("{head}{}", body.trim_end()).trim_end().to_string() + "\n")
+}
+
 /// Writes `dir/REPORT.md` and `dir/figures/*`.
 pub fn write(dir: &Path) -> Result<ReportSummary, ReportError> {
     let c = Calibration::open(dir)?;
@@ -456,6 +485,8 @@ pub fn write(dir: &Path) -> Result<ReportSummary, ReportError> {
     accuracy_section(&c, &mut s);
     s.push_str("## Figures\n\n");
     let fig_dir = dir.join("figures");
+    // The report being replaced: figures whose inputs are absent keep their section.
+    let previous = std::fs::read_to_string(dir.join("REPORT.md")).unwrap_or_default();
     let mut sum = ReportSummary::default();
     let mut left_out = Vec::new();
     for b in crate::figures::all(&c) {
@@ -469,6 +500,24 @@ pub fn write(dir: &Path) -> Result<ReportSummary, ReportError> {
                     figure.title, figure.title
                 );
                 sum.drawn += 1;
+            }
+            Outcome::InputsAbsent { name, title, why } => {
+                match kept_section(&previous, &fig_dir, &name, &title) {
+                    Some(section) => {
+                        let _ = writeln!(
+                            s,
+                            "{section}\n*Kept from the earlier report in this directory: {why}.*\n"
+                        );
+                        sum.kept += 1;
+                    }
+                    None => {
+                        for ext in ["svg", "png", "csv"] {
+                            let _ = std::fs::remove_file(fig_dir.join(format!("{name}.{ext}")));
+                        }
+                        left_out.push(format!("- {title}: left out, {why}."));
+                        sum.skipped += 1;
+                    }
+                }
             }
             Outcome::Skipped { name, title, why } => {
                 // A figure of an earlier report in this directory would be stale.

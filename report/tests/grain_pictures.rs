@@ -184,13 +184,75 @@ fn without_the_pictures_stage_the_figure_is_left_out_with_the_reason() {
     );
     assert!(!dir.join("figures/grain-pictures.png").exists());
 
-    // A run whose trajectory is gone (not committed) is named, not drawn empty.
+    // A run whose trajectory is gone (not committed) is named, not drawn empty; with no
+    // earlier drawing to keep, the report lists it as left out.
     let d = dir.join("pictures").join("shear");
     std::fs::create_dir_all(&d).unwrap();
     std::fs::write(d.join("summary.json"), "{}").unwrap();
-    let Outcome::Skipped { why, .. } = grain_pictures(&c).unwrap() else {
-        panic!("the trajectory is missing: the figure is left out")
+    let Outcome::InputsAbsent { why, .. } = grain_pictures(&c).unwrap() else {
+        panic!("the trajectory is missing: its inputs are absent")
     };
     assert!(why.contains("pictures/shear/trajectory.xyz"), "{why}");
+    let r = dustcal_report::write_report(&dir).unwrap();
+    assert_eq!((r.kept, r.skipped > 0), (0, true));
+    let report = std::fs::read_to_string(dir.join("REPORT.md")).unwrap();
+    assert!(
+        report.contains("Grains of the tensile and shear tests") && report.contains("left out"),
+        "{report}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_figure_whose_trajectories_are_gone_keeps_its_earlier_drawing_and_caption() {
+    let dir = tmp("kept");
+    calibration(&dir);
+    let grains: Vec<Grain> = vec![([0.0, -2.4, 0.0], 2, 0), ([1.2, -2.4, 0.5], 2, 0)];
+    let mut last = grains.clone();
+    last[0] = ([0.0, -2.4, 0.0], 1, 1);
+    run(&dir, "tensile", &grains, &last, [0.0, 1.0]);
+    let first = dustcal_report::write_report(&dir).unwrap();
+    assert_eq!(first.kept, 0);
+    let report = std::fs::read_to_string(dir.join("REPORT.md")).unwrap();
+    let caption_line = report
+        .lines()
+        .find(|l| l.contains("[SVG](figures/grain-pictures.svg)"))
+        .expect("the drawn figure's caption")
+        .to_string();
+    let png = std::fs::read(dir.join("figures/grain-pictures.png")).unwrap();
+
+    // A fresh clone: the summary is committed, the trajectory is not.
+    std::fs::remove_file(dir.join("pictures/tensile/trajectory.xyz")).unwrap();
+    for _ in 0..2 {
+        // Twice: a kept section is kept again, with one note, not two.
+        let r = dustcal_report::write_report(&dir).unwrap();
+        assert_eq!(r.kept, 1);
+        let report = std::fs::read_to_string(dir.join("REPORT.md")).unwrap();
+        assert!(report.contains(&caption_line), "{report}");
+        assert!(report.contains("![Grains of the tensile and shear tests"));
+        assert_eq!(
+            report.matches("*Kept from the earlier report").count(),
+            1,
+            "{report}"
+        );
+        assert!(
+            report.contains("pictures/tensile/trajectory.xyz"),
+            "{report}"
+        );
+        assert_eq!(
+            std::fs::read(dir.join("figures/grain-pictures.png")).unwrap(),
+            png
+        );
+    }
+
+    // Without the earlier figure files there is nothing to keep: left out.
+    std::fs::remove_file(dir.join("figures/grain-pictures.png")).unwrap();
+    let r = dustcal_report::write_report(&dir).unwrap();
+    assert_eq!(r.kept, 0);
+    let report = std::fs::read_to_string(dir.join("REPORT.md")).unwrap();
+    assert!(
+        !report.contains("*Kept from the earlier report"),
+        "{report}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

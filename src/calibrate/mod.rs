@@ -531,16 +531,20 @@ fn run_stage(
         let r = dustcal_report::write_report(out)?;
         if cx.mode != Mode::Hidden {
             eprintln!(
-                "{} {}: {} figures drawn, {} left out",
+                "{} {}: {} figures drawn, {} kept from the earlier report, {} left out",
                 utc_now(),
                 cx.label,
                 r.drawn,
+                r.kept,
                 r.skipped
             );
         }
         return Ok(StageOutcome::Done {
-            units: r.drawn,
-            note: format!("{} figures, {} left out", r.drawn, r.skipped),
+            units: r.drawn + r.kept,
+            note: format!(
+                "{} figures, {} kept from the earlier report, {} left out",
+                r.drawn, r.kept, r.skipped
+            ),
         });
     }
     unreachable!("stage {name} is not planned")

@@ -1,6 +1,7 @@
 //! Warnings about runs whose number is not what it claims to be: a rupture at a plate (the
-//! glue did not hold, so the number is the plate's strength, not the cake's), a peak at the
-//! very end of the pull or shear (the curve may still rise), a φ far from the point's label.
+//! glue did not hold, so the number is the plate's strength, not the cake's), a plate that no
+//! grain touched when the pull began (nothing was pulled), a peak at the very end of the pull
+//! or shear (the curve may still rise), a φ far from the point's label.
 //! Kept in `DIR/warnings.csv` (one row per run and kind), shown by the report, counted by
 //! `dustcal calibrate` at the end.
 
@@ -60,6 +61,16 @@ pub fn of_sweep(name: &str, file: &SweepFile, sweep_dir: &Path) -> Vec<Warning> 
                     100.0 * num(&s, "rupture_height_fraction").unwrap_or(f64::NAN)
                 ),
             );
+        }
+        for plate in ["top", "bottom"] {
+            if num(&s, &format!("grains_touching_{plate}_at_pull_start")) == Some(0.0) {
+                warn(
+                    "plate-not-touching",
+                    format!(
+                        "no grain touched the {plate} plate when the pull began: the plates pulled no cake, and the tension is not a strength"
+                    ),
+                );
+            }
         }
         for key in ["peak_at_end_of_pull", "peak_at_end_of_shear"] {
             if s.get(key).and_then(Value::as_bool) == Some(true) {
@@ -134,4 +145,60 @@ pub fn update(out: &Path, name: &str, file: &SweepFile) -> anyhow::Result<()> {
     let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
     dustcal_persist::write_atomic(&out.join(FILE), &bytes)
         .with_context(|| out.join(FILE).display().to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SWEEP: &str = r#"[sweep]
+name = "w"
+seeds = [1]
+
+[base.sample]
+method = "lattice"
+size_um = [3.0, 3.0, 3.0]
+
+[base.experiment]
+kind = "tensile"
+
+[[methods]]
+name = "lattice"
+phi_path = "sample.target_phi"
+points = [{ phi = 0.3 }]
+"#;
+
+    /// The warning kinds of one tensile run with `summary`.
+    fn kinds_of(tag: &str, summary: &str) -> Vec<String> {
+        let dir =
+            std::env::temp_dir().join(format!("dustcal-warnings-{tag}-{}", std::process::id()));
+        let file = SweepFile::parse(SWEEP, &dir.join("w.toml")).unwrap();
+        let run = &file.runs().unwrap()[0];
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join(&run.dir)).unwrap();
+        std::fs::write(dir.join(&run.dir).join("summary.json"), summary).unwrap();
+        let out = of_sweep("w", &file, &dir);
+        let _ = std::fs::remove_dir_all(&dir);
+        out.into_iter().map(|w| w.kind).collect()
+    }
+
+    #[test]
+    fn a_sound_run_carries_no_warning() {
+        let s = r#"{"rupture_at_plate": false, "peak_at_end_of_pull": false, "filling_factor": 0.31,
+            "grains_touching_top_at_pull_start": 6, "grains_touching_bottom_at_pull_start": 16}"#;
+        assert!(kinds_of("sound", s).is_empty());
+    }
+
+    #[test]
+    fn a_plate_no_grain_touched_a_plate_rupture_a_late_peak_and_a_far_phi_are_flagged() {
+        let s = r#"{"rupture_at_plate": false, "peak_at_end_of_pull": false, "filling_factor": 0.31,
+            "grains_touching_top_at_pull_start": 4, "grains_touching_bottom_at_pull_start": 0}"#;
+        assert_eq!(kinds_of("plate", s), ["plate-not-touching"]);
+        let s = r#"{"rupture_at_plate": true, "peak_at_end_of_pull": true, "filling_factor": 0.2,
+            "grains_touching_top_at_pull_start": 4, "grains_touching_bottom_at_pull_start": 3}"#;
+        assert_eq!(
+            kinds_of("three", s),
+            ["rupture-at-plate", "peak-at-end", "phi-off-target"]
+        );
+    }
 }
