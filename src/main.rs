@@ -34,6 +34,10 @@ enum Command {
         /// Worker threads (default: one per core; results are identical for any count).
         #[arg(long)]
         threads: Option<usize>,
+        /// Override a key of the scene, PATH=VALUE with a TOML value (repeatable), e.g.
+        /// --set sample.slice_um=[12.0,12.0,12.0]
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
         #[command(flatten)]
         ckpt: CheckpointArgs,
         #[command(flatten)]
@@ -56,6 +60,9 @@ enum Command {
         /// Worker threads (default: one per core; results are identical for any count).
         #[arg(long)]
         threads: Option<usize>,
+        /// Override a key of the scene, PATH=VALUE with a TOML value (repeatable).
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
         #[command(flatten)]
         ckpt: CheckpointArgs,
         #[command(flatten)]
@@ -387,6 +394,7 @@ fn main() -> ExitCode {
             out,
             quiet,
             threads,
+            set,
             ckpt,
             resume,
         }
@@ -395,6 +403,7 @@ fn main() -> ExitCode {
             out,
             quiet,
             threads,
+            set,
             ckpt,
             resume,
         } => {
@@ -405,12 +414,12 @@ fn main() -> ExitCode {
                 allow_other_build: resume.allow_other_build,
             };
             match threads {
-                None => run(&scene, &out, &opts, generate_only),
+                None => run(&scene, &set, &out, &opts, generate_only),
                 Some(0) => Err(anyhow::anyhow!(
                     "--threads: must be at least 1 (leave it out for one thread per core)"
                 )),
                 Some(n) => match dustcal::engine::parallel::pool_of(n, "--threads") {
-                    Ok(pool) => pool.install(|| run(&scene, &out, &opts, generate_only)),
+                    Ok(pool) => pool.install(|| run(&scene, &set, &out, &opts, generate_only)),
                     Err(e) => Err(e.into()),
                 },
             }
@@ -563,11 +572,12 @@ fn resume_command() -> String {
 
 fn run(
     scene: &std::path::Path,
+    set: &[String],
     out: &std::path::Path,
     opts: &dustcal::run::RunOptions,
     generate_only: bool,
 ) -> anyhow::Result<()> {
-    let mut s = dustcal::scene::Scene::read(scene)?;
+    let mut s = dustcal::scene::Scene::read_with(scene, set)?;
     if generate_only {
         s.experiment = dustcal::scene::Experiment::Generate;
         s.validate()?;

@@ -11,6 +11,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, Checkpointer, Policy};
+use crate::engine::phase_clock::Phase;
 use crate::engine::{Simulation, time_step};
 use crate::error::{InputError, RunError};
 use crate::experiment::{Cx, Driver, Outcome, base_summary};
@@ -470,6 +471,8 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
     };
     let pb = progress_bar(stage.estimate(), &scene.scene.name, opts.quiet);
     let mut lines = StepLines::new(&scene.scene.name, opts.quiet);
+    // `[output] phase_times`: the experiment's steps of this invocation, timed.
+    let mut timing: Option<PhaseTiming> = None;
     // One loop steps the build and then the experiment, with the same checkpoints.
     let exp = loop {
         let stepped = match &mut stage {
@@ -493,9 +496,16 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
                     out,
                     wall_seconds: ck.wall_seconds(),
                 };
+                if scene.output.phase_times && timing.is_none() {
+                    timing = Some(PhaseTiming::start(&mut e.sim));
+                }
+                let t0 = timing.as_ref().map(|_| Instant::now());
                 let stepped = e.state.advance(&mut e.sim, &cx)?;
                 if stepped && let Some(t) = &mut e.trajectory {
                     t.after_step(&e.sim, out)?;
+                }
+                if let (Some(t), Some(t0)) = (&mut timing, t0) {
+                    t.advance_s += t0.elapsed().as_secs_f64();
                 }
                 stepped
             }
@@ -571,6 +581,9 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
     };
     let o = state.finish(&sim, &cx)?;
     let mut summary = o.summary;
+    if let Some(t) = &timing {
+        t.report(&sim, &mut summary);
+    }
     if let Some(t) = &trajectory {
         summary.set("trajectory_frames", t.frames());
         summary.set("bond_frames", t.bond_frames());
@@ -609,6 +622,69 @@ fn run_scene_on_pool(scene: &Scene, out: &Path, opts: &RunOptions) -> Result<Sum
     summary.write(&out.join("summary.json"))?;
     ck.remove()?;
     Ok(summary)
+}
+
+/// The phase clock of an experiment run (`[output] phase_times`): the state when timing
+/// began, and the wall time of every driver call since (the step's phases plus the
+/// experiment's own work).
+struct PhaseTiming {
+    steps0: u64,
+    rebuilds0: u64,
+    made0: u64,
+    broken0: u64,
+    advance_s: f64,
+}
+
+impl PhaseTiming {
+    fn start(sim: &mut Simulation) -> Self {
+        sim.phase_clock = Some(Box::default());
+        Self {
+            steps0: sim.steps,
+            rebuilds0: sim.rebuilds,
+            made0: sim.ledger.contacts_made + sim.ledger.wall_contacts_made,
+            broken0: sim.ledger.contacts_broken + sim.ledger.wall_contacts_broken,
+            advance_s: 0.0,
+        }
+    }
+
+    /// Seconds and shares per phase, the timed steps' throughput, and rebuilds and contacts
+    /// made and broken per step.
+    fn report(&self, sim: &Simulation, s: &mut Summary) {
+        let Some(clock) = sim.phase_clock.as_deref() else {
+            return;
+        };
+        let mut clock = clock.clone();
+        clock.add(
+            Phase::Experiment,
+            (self.advance_s - clock.step_seconds()).max(0.0),
+        );
+        let total = clock.total();
+        for p in Phase::ALL {
+            let sec = clock.seconds(p);
+            s.set(&format!("phase_{}_s", p.name()), sec);
+            s.set(
+                &format!("phase_{}_share", p.name()),
+                if total > 0.0 { sec / total } else { 0.0 },
+            );
+        }
+        let steps = sim.steps - self.steps0;
+        let per_step = |n: u64| n as f64 / steps.max(1) as f64;
+        s.set("phase_timed_steps", steps);
+        s.set("phase_timed_s", total);
+        s.set(
+            "phase_grain_steps_per_second",
+            if total > 0.0 {
+                (sim.len() as u64 * steps) as f64 / total
+            } else {
+                0.0
+            },
+        );
+        s.set("rebuilds_per_step", per_step(sim.rebuilds - self.rebuilds0));
+        let made = sim.ledger.contacts_made + sim.ledger.wall_contacts_made - self.made0;
+        let broken = sim.ledger.contacts_broken + sim.ledger.wall_contacts_broken - self.broken0;
+        s.set("contacts_made_per_step", per_step(made));
+        s.set("contacts_broken_per_step", per_step(broken));
+    }
 }
 
 /// The resolved scene of a finished run, written beside its `summary.json`.

@@ -57,6 +57,11 @@ pub struct Output {
     /// With a trajectory: write the bond network (`bonds.xyz`) at every this many frames
     /// (the first and last always); 0 = none.
     pub bond_frames_every: u64,
+    /// Time every phase of the experiment's steps and report where the time went
+    /// (`phase_*_s`, `phase_*_share` in the summary; the experiment bench scenes). No
+    /// result depends on it.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub phase_times: bool,
 }
 
 impl Default for Output {
@@ -66,6 +71,7 @@ impl Default for Output {
             write_sample: false,
             trajectory_every: None,
             bond_frames_every: 0,
+            phase_times: false,
         }
     }
 }
@@ -188,8 +194,40 @@ impl Scene {
     }
 
     pub fn read(path: &Path) -> Result<Self, InputError> {
+        Self::read_with(path, &[])
+    }
+
+    /// Reads a scene and applies command-line overrides `PATH=VALUE` first (dotted path,
+    /// TOML value: `sample.slice_um=[12.0, 12.0, 12.0]`, `experiment.pull_speed_cm_s=3.0`).
+    pub fn read_with(path: &Path, set: &[String]) -> Result<Self, InputError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| InputError::file(path, format!("cannot read the scene: {e}")))?;
+        if set.is_empty() {
+            return Self::parse(&text, path);
+        }
+        let mut table: toml::Table = toml::from_str(&text)
+            .map_err(|e| InputError::file(path, format!("not a valid scene: {e}")))?;
+        for kv in set {
+            let Some((key, value)) = kv.split_once('=') else {
+                return Err(InputError::invalid(
+                    "--set",
+                    format!("`{kv}` is not PATH=VALUE (e.g. --set experiment.pull_speed_cm_s=3.0)"),
+                ));
+            };
+            let key = key.trim();
+            let v: toml::Table = toml::from_str(&format!("v = {}", value.trim())).map_err(|e| {
+                InputError::invalid(
+                    format!("--set {key}"),
+                    format!(
+                        "`{}` is not a TOML value ({e}); quote strings: --set 'sample.method=\"bam\"'",
+                        value.trim()
+                    ),
+                )
+            })?;
+            crate::overrides::set_path(&mut table, key, v["v"].clone())?;
+        }
+        let text = toml::to_string(&table)
+            .map_err(|e| InputError::file(path, format!("cannot apply --set: {e}")))?;
         Self::parse(&text, path)
     }
 

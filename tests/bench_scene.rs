@@ -220,3 +220,135 @@ fn bench_on_one_and_two_threads_ends_in_the_same_bytes() {
     }
     assert!(files[0] == files[1], "1 and 2 threads differ");
 }
+
+/// A short tensile test on a small BAM cake, with or without the phase clock.
+fn timed_tensile(phase_times: bool) -> String {
+    format!(
+        r#"
+[scene]
+name = "bench-tensile-tiny"
+seed = 2
+[sample]
+method = "bam"
+migration = "center"
+particles = 3000
+m1 = 0.5
+m2 = 0.0
+slice_um = [8.0, 8.0, 8.0]
+[effects.glue]
+kappa_max = 2.0
+[experiment]
+kind = "tensile"
+pull_speed_cm_s = 10.0
+pull_ramp_um = 0.05
+pull_distance_um = 0.1
+push = {{ distance_radii = 0.01, speed_cm_s = 1.0 }}
+[output]
+series_every = 200
+phase_times = {phase_times}
+"#
+    )
+}
+
+/// The phase clock reads the time and nothing else: a tensile run gives the same bits
+/// with it on and off, and with it on every phase key is there, the shares sum to one
+/// and the timed steps are the experiment's.
+#[test]
+fn the_phase_clock_changes_no_bit_and_its_shares_sum_to_one() {
+    let run = |timed: bool, threads: usize, tag: &str| {
+        let scene = Scene::parse(&timed_tensile(timed), Path::new(tag)).unwrap();
+        dustcal::engine::parallel::pool_of(threads, "test")
+            .unwrap()
+            .install(|| dustcal::run::run_scene(&scene, &out_dir(tag), true).unwrap())
+    };
+    let on = run(true, 1, "timed-on");
+    let on2 = run(true, 2, "timed-on-2");
+    let off = run(false, 1, "timed-off");
+    let timing = |k: &str| {
+        k.starts_with("phase_")
+            || k.ends_with("_per_step")
+            || k.contains("seconds")
+            || k.ends_with("per_second")
+            || k == "build_fingerprint"
+    };
+    let mut compared = 0;
+    for (k, v) in &off.0 {
+        if timing(k) || k == "threads" {
+            continue;
+        }
+        assert_eq!(
+            on.0.get(k),
+            Some(v),
+            "`{k}` differs with the phase clock on"
+        );
+        assert_eq!(
+            on2.0.get(k),
+            Some(v),
+            "`{k}` differs on 2 threads, clock on"
+        );
+        compared += 1;
+    }
+    assert!(compared > 20, "only {compared} keys compared");
+    assert!(!off.0.keys().any(|k| k.starts_with("phase_")));
+    let names = [
+        "predictor",
+        "neighbor_rebuild",
+        "pair_kernel",
+        "wall_kernel",
+        "gather_corrector",
+        "team_step",
+        "step_rest",
+        "experiment",
+    ];
+    let get = |k: &str| {
+        on.get_f64(k)
+            .unwrap_or_else(|| panic!("summary lacks `{k}`"))
+    };
+    let shares: f64 = names.iter().map(|n| get(&format!("phase_{n}_share"))).sum();
+    assert!((shares - 1.0).abs() < 1e-9, "shares sum to {shares}");
+    let seconds: f64 = names.iter().map(|n| get(&format!("phase_{n}_s"))).sum();
+    assert!((seconds - get("phase_timed_s")).abs() < 1e-9 * seconds.max(1.0));
+    // One thread: the pass-by-pass step, no team; the pair kernel does most of the work.
+    // Two threads: most steps run as one team.
+    assert_eq!(get("phase_team_step_s"), 0.0);
+    assert!(on2.get_f64("phase_team_step_s").unwrap() > 0.0);
+    assert!(get("phase_pair_kernel_share") > get("phase_predictor_share"));
+    // The push, the contact reset's relaxation and the pull: every step of the experiment.
+    assert_eq!(get("phase_timed_steps"), get("steps"));
+    assert!(get("phase_grain_steps_per_second") > 0.0);
+    assert!(get("rebuilds_per_step") >= 0.0 && get("contacts_made_per_step") >= 0.0);
+}
+
+/// `dustcal run --set PATH=VALUE` overrides a key of the scene file before it is
+/// validated; a malformed override is refused naming `--set` and the fix.
+#[test]
+fn set_overrides_a_scene_key_and_refuses_a_malformed_one() {
+    let dir = out_dir("set");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("scene.toml");
+    std::fs::write(&path, timed_tensile(false)).unwrap();
+    let s = Scene::read_with(
+        &path,
+        &[
+            "experiment.pull_speed_cm_s=3.0".into(),
+            "sample.slice_um = [9.0, 8.0, 9.0]".into(),
+        ],
+    )
+    .unwrap();
+    let plain = Scene::read(&path).unwrap();
+    assert_ne!(s, plain);
+    let text = toml::to_string(&s).unwrap();
+    assert!(text.contains("pull_speed_cm_s = 3.0"), "{text}");
+    assert!(text.contains("slice_um = [9.0, 8.0, 9.0]"), "{text}");
+    for (bad, says) in [
+        ("experiment.pull_speed_cm_s", "PATH=VALUE"),
+        ("experiment.pull_speed_cm_s=fast", "quote strings"),
+        ("experiment.pull_speed_cm_s=-1.0", "pull_speed_cm_s"),
+    ] {
+        let e = Scene::read_with(&path, &[bad.into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(says), "{bad}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -18,6 +18,7 @@ pub mod lanes;
 pub mod ledger;
 pub mod neighbors;
 pub mod parallel;
+pub mod phase_clock;
 pub mod prefetch;
 pub mod team;
 pub mod verlet_list;
@@ -32,6 +33,7 @@ use crate::engine::effects::{Damping, DampingStart, Effects};
 use crate::engine::kernel::{Ctx, KernelOptions, KernelVisitor, PairChunk, WallChunk, WallView};
 use crate::engine::ledger::{Ledger, Tally};
 use crate::engine::neighbors::HashGrid;
+use crate::engine::phase_clock::{Phase, PhaseClock};
 use crate::engine::team::{Claims, Shared, SpinBarrier};
 use crate::engine::verlet_list::{Layout, PairList, WallList};
 use crate::engine::walls::Wall;
@@ -748,6 +750,10 @@ pub struct Simulation {
     /// not part of a checkpoint.
     #[serde(skip)]
     pub kernel: KernelOptions,
+    /// Wall time per phase of the step when on (`Some`); a run-time choice of the caller,
+    /// not part of a checkpoint, and no bit of the state depends on it.
+    #[serde(skip)]
+    pub phase_clock: Option<Box<PhaseClock>>,
 }
 
 impl Simulation {
@@ -858,6 +864,7 @@ impl Simulation {
             external_power: 0.0,
             last_tally: Tally::default(),
             kernel: KernelOptions::default(),
+            phase_clock: None,
             material,
             effects,
         };
@@ -1303,6 +1310,7 @@ impl Simulation {
             &planes,
             self.kernel,
         );
+        let mut lap = phase_clock::start(self.phase_clock.is_some());
         let tally = kernel::dispatch(
             &self.effects,
             PairPass {
@@ -1312,6 +1320,7 @@ impl Simulation {
                 grain_torque: &mut self.torque_new,
             },
         );
+        phase_clock::lap(&mut self.phase_clock, Phase::PairKernel, &mut lap);
         let walls = (!self.walls.is_empty()).then(|| {
             kernel::dispatch(
                 &self.effects,
@@ -1323,7 +1332,9 @@ impl Simulation {
             )
         });
         let tally = self.finish_walls(tally, walls)?;
+        self.lap(Phase::WallKernel, &mut lap);
         self.gather(mode == Pass::Step);
+        self.lap(Phase::GatherCorrector, &mut lap);
         Ok(tally)
     }
 
@@ -1488,8 +1499,15 @@ impl Simulation {
         parts.into_iter().fold(0.0, f64::max)
     }
 
+    /// Books the time since `*lap` to `phase` when the phase clock is on.
+    #[inline]
+    fn lap(&mut self, phase: Phase, lap: &mut Option<std::time::Instant>) {
+        phase_clock::lap(&mut self.phase_clock, phase, lap);
+    }
+
     /// One velocity-Verlet step.
     pub fn step(&mut self) -> Result<(), RunError> {
+        let mut lap = phase_clock::start(self.phase_clock.is_some());
         let dt = self.dt;
         // The walls advance with the grains (they do not enter the predictor).
         for w in self.walls.iter_mut() {
@@ -1509,12 +1527,17 @@ impl Simulation {
             kernel::dispatch(&self.effects.clone(), TeamPass { sim: self })
         };
         let tally = match team {
-            TeamStep::Evaluated(tally, walls) => self.finish_walls(tally, walls)?,
+            TeamStep::Evaluated(tally, walls) => {
+                let tally = self.finish_walls(tally, walls)?;
+                self.lap(Phase::TeamStep, &mut lap);
+                tally
+            }
             other => {
                 let d2 = match other {
                     TeamStep::Predicted(d2) => d2,
                     _ => self.predict(),
                 };
+                self.lap(Phase::Predictor, &mut lap);
                 if !d2.is_finite() {
                     let k = self
                         .pos
@@ -1530,9 +1553,12 @@ impl Simulation {
                 }
                 if d2 >= self.rebuild_threshold() || wall_moved {
                     self.rebuild();
+                    self.lap(Phase::NeighborRebuild, &mut lap);
                 }
                 // Forces at the new positions; the gather pass applies the corrector.
-                self.evaluate(Pass::Step)?
+                let tally = self.evaluate(Pass::Step)?;
+                lap = lap.map(|_| std::time::Instant::now());
+                tally
             }
         };
         if let Some(f) = self.velocity_damping {
@@ -1559,6 +1585,7 @@ impl Simulation {
         self.external_power = p;
         self.time += dt;
         self.steps += 1;
+        self.lap(Phase::StepRest, &mut lap);
         Ok(())
     }
 
