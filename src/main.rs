@@ -630,6 +630,12 @@ fn run_sweep(
         r.failed.len(),
         r.interrupted.len()
     );
+    if r.ran > 0 {
+        println!(
+            "  throughput: {:.3e} grain-steps/s over all workers (the runs that ran)",
+            r.grain_steps_per_second_total
+        );
+    }
     if !r.interrupted.is_empty() {
         return Err(Interrupted(format!(
             "interrupted: {} run(s) checkpointed; continue with `{}`",

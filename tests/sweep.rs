@@ -53,6 +53,25 @@ fn resumed_sweep_gives_the_same_tables() {
     assert_eq!(tables(&whole), tables(&parts));
     let c = run_sweep(&f, &parts, &quiet).unwrap();
     assert_eq!((c.ran, c.skipped), (0, 4));
+    // The throughput counts the runs that ran here: every grain-step of the whole sweep
+    // once; none when nothing ran.
+    let log: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(whole.join("sweep.json")).unwrap()).unwrap();
+    let summaries: u64 = f
+        .runs()
+        .unwrap()
+        .iter()
+        .map(|run| {
+            let s: serde_json::Value = serde_json::from_slice(
+                &std::fs::read(whole.join(&run.dir).join("summary.json")).unwrap(),
+            )
+            .unwrap();
+            s["particles"].as_u64().unwrap() * s["steps"].as_u64().unwrap()
+        })
+        .sum();
+    assert_eq!(log["grain_steps_ran"].as_u64(), Some(summaries));
+    assert!(r.grain_steps_per_second_total > 0.0);
+    assert_eq!(c.grain_steps_per_second_total, 0.0);
     let t = String::from_utf8(std::fs::read(whole.join("tensile.csv")).unwrap()).unwrap();
     assert!(t.lines().any(|l| l.starts_with(
         "method,variant,phi_target,phi,phi_std,n_c,n_c_std,strength_Pa,strength_std_Pa,runs"

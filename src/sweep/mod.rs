@@ -9,7 +9,7 @@ pub mod phi_nc;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use dustcal_calibration::columns as col;
@@ -177,6 +177,9 @@ pub struct SweepReport {
     pub total: usize,
     pub skipped: usize,
     pub ran: usize,
+    /// Grain-steps per second of the runs that ran here, summed over the workers: the
+    /// queue's throughput (0 when nothing ran).
+    pub grain_steps_per_second_total: f64,
     pub failed: Vec<(PathBuf, String)>,
     /// Runs stopped by Ctrl-C / SIGTERM with a checkpoint (the next sweep resumes them).
     pub interrupted: Vec<PathBuf>,
@@ -667,6 +670,9 @@ pub fn run_sweeps(
         resume: crate::run::Resume::IfPresent,
         allow_other_build: false,
     };
+    // Grain-steps of the runs that ran here, per sweep (the sweep's throughput over all its
+    // workers: `grain_steps_per_second_total` in sweep.json).
+    let grain_steps: Vec<AtomicU64> = jobs.iter().map(|_| AtomicU64::new(0)).collect();
     // Runs in flight now and at most (`runs_in_flight_max` in sweep.json).
     let (in_flight, in_flight_max) = (AtomicUsize::new(0), AtomicUsize::new(0));
     // The first write that failed because the file system is full or read-only (or the file
@@ -709,6 +715,7 @@ pub fn run_sweeps(
                     },
                 )
             });
+        let finished = matches!(result, Ok(true));
         match result {
             Ok(true) => {
                 // A run that failed before and finished now: its old error no longer holds.
@@ -725,10 +732,17 @@ pub fn run_sweeps(
             }
         }
         in_flight.fetch_sub(1, Ordering::SeqCst);
-        let wall = std::fs::read(dir.join("summary.json"))
+        let summary = std::fs::read(dir.join("summary.json"))
             .ok()
-            .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
-            .map(|v| num(&v, "wall_seconds"));
+            .and_then(|b| serde_json::from_slice::<Value>(&b).ok());
+        if finished && let Some(v) = &summary {
+            // Grain-steps of the experiment (the sample build's steps are not counted).
+            let gs = num(v, "particles") * num(v, "steps");
+            if gs.is_finite() && gs > 0.0 {
+                grain_steps[k].fetch_add(gs as u64, Ordering::Relaxed);
+            }
+        }
+        let wall = summary.map(|v| num(&v, "wall_seconds"));
         let name = format!("{}/{}", jobs[k].label, r.dir.display());
         match wall {
             Some(w) => pb.end(unit, true, &format!("{name} done in {}", short_duration(w))),
@@ -778,6 +792,11 @@ pub fn run_sweeps(
     let mut failed = failed.into_inner().expect("no poisoned lock");
     let mut interrupted = interrupted.into_inner().expect("no poisoned lock");
     let mut reports = Vec::new();
+    // The queue's throughput over every worker: the runs' grain-steps over the wall time of
+    // this invocation (the same figure in each sweep of the queue; sample builds in the
+    // wall time, not in the grain-steps).
+    let ran_grain_steps: u64 = grain_steps.iter().map(|g| g.load(Ordering::Relaxed)).sum();
+    let total_rate = ran_grain_steps as f64 / t0.elapsed().as_secs_f64().max(1e-9);
     for (k, j) in jobs.iter().enumerate() {
         let runs = &all_runs[k];
         let mut f = std::mem::take(&mut failed[k]);
@@ -797,6 +816,8 @@ pub fn run_sweeps(
             "runs_failed": f.iter().map(|(d, e)| serde_json::json!({"dir": d, "error": e})).collect::<Vec<_>>(),
             "runs_interrupted": it,
             "wall_seconds": t0.elapsed().as_secs_f64(),
+            "grain_steps_ran": grain_steps[k].load(Ordering::Relaxed),
+            "grain_steps_per_second_total": total_rate,
             "sweeps_in_queue": jobs.len(),
             "threads": threads,
             "runs_in_flight_max": in_flight_max.load(Ordering::SeqCst),
@@ -812,6 +833,7 @@ pub fn run_sweeps(
             total: runs.len(),
             skipped: skipped[k],
             ran: ran[k].load(Ordering::Relaxed),
+            grain_steps_per_second_total: total_rate,
             failed: f,
             interrupted: it,
             tables,
