@@ -514,14 +514,23 @@ pub fn cake_types(c: &Calibration) -> Built {
         "cake-types",
         "Tensile strength of every cake type against φ and n_c ([P] Figs. 6, 7)",
     );
-    let mut tables: Vec<(String, Csv)> = Vec::new();
+    let mut found: Vec<(&str, String, Csv)> = Vec::new();
     for sweep in ["tensile-bam", "tensile-sc", "tensile-cake-types"] {
         if let Some(t) = c.sweep_table(sweep, "tensile.csv") {
             for (method, g) in t.group_by(col::METHOD)? {
-                tables.push((method, g));
+                found.push((sweep, method, g));
             }
         }
     }
+    // A method of the same name in two sweeps (bam-center) is told apart by its sweep.
+    let tables: Vec<(String, Csv)> = found
+        .iter()
+        .map(|(sweep, m, g)| {
+            let twice = found.iter().filter(|(_, o, _)| o == m).count() > 1;
+            let label = if twice { format!("{m} ({sweep})") } else { m.clone() };
+            (label, g.clone())
+        })
+        .collect();
     if tables.is_empty() {
         return skipped(name, title, "the profile ran no tensile sweep");
     }
