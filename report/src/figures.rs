@@ -527,7 +527,11 @@ pub fn cake_types(c: &Calibration) -> Built {
         .iter()
         .map(|(sweep, m, g)| {
             let twice = found.iter().filter(|(_, o, _)| o == m).count() > 1;
-            let label = if twice { format!("{m} ({sweep})") } else { m.clone() };
+            let label = if twice {
+                format!("{m} ({sweep})")
+            } else {
+                m.clone()
+            };
             (label, g.clone())
         })
         .collect();
